@@ -1,0 +1,70 @@
+"""`hfmcd` entry point: one sub-command per module of this package.
+
+Each module in SUBCOMMANDS defines ``register(subparsers)``, which adds its parser and sets
+``func(args) -> int`` as the parser default. Exit statuses (documented in the README):
+0 success, 1 failure, 2 usage error, 3 the daemon is not running, 4 permission denied,
+78 configuration error (EX_CONFIG; systemd does not restart on it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from hfmcd import __version__
+from hfmcd.errors import ConfigError, HfmcdError, ParameterError
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+EXIT_NOT_RUNNING = 3
+EXIT_PERMISSION = 4
+EXIT_CONFIG = 78
+
+# name -> module; a module that is missing (not written yet) is left out of the help.
+SUBCOMMANDS = {
+    "run": "hfmcd.cli.run",
+    "sim": "hfmcd.cli.sim",
+    "dbc": "hfmcd.cli.dbc",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hfmcd", description="Human-friendly motion control daemon for a power-assist wheelchair."
+    )
+    parser.add_argument("--version", action="version", version=f"hfmcd {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in SUBCOMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, ParameterError) as exc:
+        print(f"hfmcd {args.command}: configuration error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except HfmcdError as exc:
+        print(f"hfmcd {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
