@@ -111,7 +111,9 @@ class ChairModel:
     B_yaw: float = 1.0          # N·m·s/rad
     J_phi: float = 25.0         # kg·m², body pitch about the axle (3.8)
     B_phi: float = 5.0          # N·m·s/rad
-    phi0_rad: float = 0.10      # centre-of-gravity angle behind the axle at rest (4.5)
+    # (4.5): body pitch at which the centre of gravity of rider plus chair stands above the
+    # axle (the balance point of a wheelie); at rest on the casters (φ = 0) the CoG lies ahead.
+    phi0_rad: float = 0.10
     encoder_counts_per_rev: int = 4096
 
     def __post_init__(self) -> None:
