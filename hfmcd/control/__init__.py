@@ -12,6 +12,8 @@ Chapters 2 and 4 and appendix A of the reference (docs/control-ch2-4.md):
 - :mod:`~hfmcd.control.tipover` — tip-over protection, the assist ratio of (4.7), guarded.
 - :mod:`~hfmcd.control.attenuation` — forward velocity-type disturbance attenuation (4.1).
 - :mod:`~hfmcd.control.lateral` — lateral rejection, force type and position type (4.9)–(4.13).
+- :mod:`~hfmcd.control.sensorless`, :mod:`~hfmcd.control.metrics`, :mod:`~hfmcd.control.onehand`,
+  :mod:`~hfmcd.control.limits` — chapters 5 and 6 (docs/control-ch5-6.md).
 - :mod:`~hfmcd.control.fractional` — s^α by broken-line approximation (A.9)–(A.17) and the
   fractional-order impedance.
 
@@ -67,6 +69,24 @@ from hfmcd.control.lateral import (
 )
 from hfmcd.control.tipover import TipOverConfig, TipOverOutput, TipOverProtection
 
+from hfmcd.control.limits import LimiterState, TorqueLimiter
+from hfmcd.control.metrics import (
+    AssistMetrics,
+    RobustStability,
+    assist_metrics,
+    closed_loop_tf,
+    is_stable,
+    robust_stability,
+    stability_bound,
+)
+from hfmcd.control.onehand import OneHandConfig, OneHandOutput, OneHandPropulsion, OneHandState
+from hfmcd.control.sensorless import (
+    SensorlessAssist,
+    SensorlessAssistConfig,
+    SensorlessOutput,
+    SensorlessState,
+)
+
 __all__ = [
     "DEFAULT_MAX_ROOT_DT",
     "METHODS",
@@ -103,4 +123,21 @@ __all__ = [
     "lead_lag",
     "split_to_wheels",
     "wheels_to_axes",
+    "AssistMetrics",
+    "RobustStability",
+    "assist_metrics",
+    "closed_loop_tf",
+    "is_stable",
+    "robust_stability",
+    "stability_bound",
+    "LimiterState",
+    "TorqueLimiter",
+    "OneHandConfig",
+    "OneHandOutput",
+    "OneHandPropulsion",
+    "OneHandState",
+    "SensorlessAssist",
+    "SensorlessAssistConfig",
+    "SensorlessOutput",
+    "SensorlessState",
 ]
