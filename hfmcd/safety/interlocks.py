@@ -1,0 +1,493 @@
+"""The interlocks: one row per cause, each with its detection, action and clear condition.
+
+Like PX4's failsafe framework (``FailsafeBase::checkFailsafe`` with ``ActionOptions``), each
+row only *detects*; the framework in :mod:`hfmcd.safety.monitor` applies the onset delay,
+the clear hold, the latch and the ranking. A row's ``detect(ev, cfg, strict)`` returns
+``None`` when its condition is clear, otherwise one line naming the interlock and the value
+that tripped it. ``strict`` selects the clear side of the hysteresis: it is True while the
+row is active (so it stays active until the value is well clear) and when the row could not
+trip in the present state (so activation waits for the value to be well clear).
+
+Rows are listed in the order used to break ties between equally severe actions: root
+causes (bus-off, a motor's own fault) before their consequences (stale samples).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from hfmcd.safety.codes import REJECTED_CODES, STALE_CODES, Action, FaultCode
+from hfmcd.safety.config import KMH, SafetyConfig
+from hfmcd.safety.inputs import SafetyInputs
+from hfmcd.types import AssistMode, BusState, MotorState, NodeId
+
+
+class Evidence(NamedTuple):
+    """What a row's detector sees: the inputs plus what the framework derived from them."""
+
+    x: SafetyInputs
+    reject_level: tuple[float, ...]   # rejection bucket per node [frames]
+    motor_grace: bool                 # just after a reset: motor latches not yet cleared
+
+
+Detect = Callable[[Evidence, SafetyConfig, bool], "str | None"]
+Scale = Callable[[Evidence, SafetyConfig], float]
+
+
+@dataclass(frozen=True, slots=True)
+class Interlock:
+    """One row of the interlock table.
+
+    ``action`` is what the row asks for; ``sensorless_action`` overrides it when the rider
+    selected the SENSORLESS assist, which does not use the rim sensors. FAULT and ESTOP
+    always latch; ``latch`` makes a SAFE_STOP end in FAULT; DERATE and WARN never latch.
+    ``always`` rows may trip in any state; other rows only while armed (ACTIVE, DEGRADED,
+    SAFE_STOP) — except DERATE/WARN rows, which trip anywhere and are shown for information.
+    ``motor_clearable`` rows are what CLEAR_FAULT addresses: they do not block a reset.
+    ``gate_only`` rows never trip: they only hold STANDBY (start-up conditions).
+    ``onset`` names the SafetyConfig field (seconds) the condition must hold before the row
+    trips; None means the first period. ``scale`` gives the assist-scale cap of a DERATE.
+    ``name``, ``detection`` and ``clear`` are the docs table's text (str.format templates
+    over :func:`template_values`).
+    """
+
+    code: FaultCode
+    name: str
+    detect: Detect
+    action: Action
+    detection: str
+    clear: str
+    sensorless_action: Action | None = None
+    latch: bool = False
+    always: bool = False
+    motor_clearable: bool = False
+    gate_only: bool = False
+    onset: str | None = None
+    scale: Scale | None = None
+
+    def action_for(self, mode: AssistMode) -> Action:
+        """The action this row asks for under the rider's assist mode."""
+        if mode == AssistMode.SENSORLESS and self.sensorless_action is not None:
+            return self.sensorless_action
+        return self.action
+
+
+def latches(row: Interlock, action: Action) -> bool:
+    """FAULT and ESTOP always latch; SAFE_STOP latches where the row says so."""
+    return action >= Action.FAULT or (action == Action.SAFE_STOP and row.latch)
+
+
+def _clamp01(v: float) -> float:
+    return 0.0 if v < 0.0 else 1.0 if v > 1.0 else v
+
+
+MOTORS = (NodeId.MOTOR_L, NodeId.MOTOR_R)
+RIMS = (NodeId.RIM_L, NodeId.RIM_R)
+
+
+# --- per node and per motor ----------------------------------------------------------------
+# These checks take one more argument, the node (NodeId) or motor index (0 left, 1 right);
+# ``bind`` fixes it, giving the row's detector (or scale).
+
+def bind(check: Callable[[Evidence, SafetyConfig, bool, Any], str | None], last: Any) -> Detect:
+    """The detector ``check`` with its last argument fixed (cheaper than functools.partial)."""
+
+    def bound(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+        return check(ev, cfg, strict, last)
+
+    return bound
+
+
+def detect_stale(ev: Evidence, cfg: SafetyConfig, strict: bool, node: int) -> str | None:
+    """No valid sample from ``node`` for ``stale_periods`` periods (a rejected one counts)."""
+    n = ev.x.ticks_since_valid[node]
+    if n < cfg.stale_periods:
+        return None
+    return f"{NodeId(node).name} stale: no valid sample for {n} periods (limit {cfg.stale_periods})"
+
+
+def detect_rejected(ev: Evidence, cfg: SafetyConfig, strict: bool, node: int) -> str | None:
+    """Rejection bucket of ``node`` at its limit (strict: not yet drained to zero)."""
+    level = ev.reject_level[node]
+    held = level > 0.0 if strict else level >= cfg.rejected_limit_frames
+    if not held:
+        return None
+    return (f"{NodeId(node).name} rejected frames: bucket {level:.2f} frames (limit "
+            f"{cfg.rejected_limit_frames:g}, leak {cfg.rejected_leak_frames_s:g}/s), "
+            f"{ev.x.rejected[node]} this period")
+
+
+def detect_motor_lost(ev: Evidence, cfg: SafetyConfig, strict: bool, node: int) -> str | None:
+    """Motor status silent for ``motor_lost_s``: the node, not just one frame, is gone."""
+    n = ev.x.ticks_since_valid[node]
+    if n < cfg.stale_periods:   # fast path: SafetyConfig keeps motor_lost beyond stale
+        return None
+    limit = cfg.ticks(cfg.motor_lost_s)
+    if n < limit:
+        return None
+    return f"{NodeId(node).name} lost: no valid status for {n} periods (limit {limit}, {cfg.motor_lost_s:g} s)"
+
+
+def detect_health_lost(ev: Evidence, cfg: SafetyConfig, strict: bool, m: int) -> str | None:
+    """No fresh health frame from motor ``m``: its faults and temperature are unknown."""
+    if ev.x.motor_health_valid[m]:
+        return None
+    return f"{MOTORS[m].name} health lost: no fresh health frame (faults and temperature unknown)"
+
+
+def detect_motor_fault(ev: Evidence, cfg: SafetyConfig, strict: bool, m: int) -> str | None:
+    """Motor ``m`` reports FAULT or any fault bit (ignored in the grace after a reset)."""
+    x = ev.x
+    if ev.motor_grace or not x.motor_health_valid[m]:
+        return None
+    bits, state = x.motor_fault_bits[m], x.motor_state[m]
+    if bits == 0 and state != MotorState.FAULT:
+        return None
+    return f"{MOTORS[m].name} reports a fault: state {MotorState(state).name}, fault bits 0x{bits:04X}"
+
+
+def detect_motor_timeout(ev: Evidence, cfg: SafetyConfig, strict: bool, m: int) -> str | None:
+    """Motor ``m`` reports TIMEOUT_LATCHED: its command watchdog expired."""
+    x = ev.x
+    if ev.motor_grace or not x.motor_health_valid[m] or x.motor_state[m] != MotorState.TIMEOUT_LATCHED:
+        return None
+    return f"{MOTORS[m].name} reports TIMEOUT_LATCHED: its command watchdog expired"
+
+
+def detect_temp_high(ev: Evidence, cfg: SafetyConfig, strict: bool, m: int) -> str | None:
+    x = ev.x
+    t = x.motor_temp_c[m]
+    limit = cfg.temp_high_c - cfg.temp_hysteresis_c if strict else cfg.temp_high_c
+    if not x.motor_health_valid[m] or t <= limit:
+        return None
+    return (f"{MOTORS[m].name} temperature {t:.1f} °C above {limit:g} °C: derating to zero at "
+            f"{cfg.temp_critical_c:g} °C")
+
+
+def temp_high_scale(ev: Evidence, cfg: SafetyConfig, m: int) -> float:
+    """Linear derate: 1 at temp_high_c, 0 at temp_critical_c."""
+    return _clamp01((cfg.temp_critical_c - ev.x.motor_temp_c[m]) / (cfg.temp_critical_c - cfg.temp_high_c))
+
+
+def detect_temp_critical(ev: Evidence, cfg: SafetyConfig, strict: bool, m: int) -> str | None:
+    x = ev.x
+    t = x.motor_temp_c[m]
+    limit = cfg.temp_critical_c - cfg.temp_hysteresis_c if strict else cfg.temp_critical_c
+    if not x.motor_health_valid[m] or t < limit:
+        return None
+    return f"{MOTORS[m].name} temperature {t:.1f} °C at or above critical {limit:g} °C"
+
+
+# --- supply voltage (ISO 7176-14 8.4: a depleting battery derates, then stops) -------------
+
+def _voltage_trusted(x: SafetyInputs) -> bool:
+    return x.motor_health_valid[0] or x.motor_health_valid[1]
+
+
+def detect_voltage_low(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    v = ev.x.supply_voltage_v
+    limit = cfg.voltage_low_v + cfg.voltage_hysteresis_v if strict else cfg.voltage_low_v
+    if not _voltage_trusted(ev.x) or v >= limit:
+        return None
+    return f"supply {v:.2f} V below {limit:g} V: derating to zero at {cfg.voltage_critical_v:g} V"
+
+
+def voltage_low_scale(ev: Evidence, cfg: SafetyConfig) -> float:
+    """Linear derate: 1 at voltage_low_v, 0 at voltage_critical_v."""
+    return _clamp01((ev.x.supply_voltage_v - cfg.voltage_critical_v) / (cfg.voltage_low_v - cfg.voltage_critical_v))
+
+
+def detect_voltage_critical(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    v = ev.x.supply_voltage_v
+    limit = cfg.voltage_critical_v + cfg.voltage_hysteresis_v if strict else cfg.voltage_critical_v
+    if not _voltage_trusted(ev.x) or v >= limit:
+        return None
+    return f"supply {v:.2f} V below critical {limit:g} V"
+
+
+# --- bus and loop ---------------------------------------------------------------------------
+
+def detect_bus_passive(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    if ev.x.bus_state != BusState.ERROR_PASSIVE:
+        return None
+    return "CAN bus error-passive: frames may be delayed or lost"
+
+
+def detect_bus_off(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    if ev.x.bus_state != BusState.BUS_OFF:
+        return None
+    return "CAN bus off: no frame can be sent or received"
+
+
+def detect_overruns(ev: Evidence, cfg: SafetyConfig, strict: bool, limit_field: str) -> str | None:
+    """``consecutive_overruns`` at or above the config field ``limit_field``."""
+    n, limit = ev.x.consecutive_overruns, getattr(cfg, limit_field)
+    if n < limit:
+        return None
+    return f"loop overruns: {n} consecutive periods late (limit {limit})"
+
+
+# --- motion -----------------------------------------------------------------------------------
+
+def detect_overspeed(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    v = ev.x.speed_m_s
+    limit = cfg.overspeed_m_s - cfg.overspeed_hysteresis_m_s if strict else cfg.overspeed_m_s
+    if abs(v) <= limit:
+        return None
+    return f"overspeed: {v:.2f} m/s ({v / KMH:.1f} km/h) beyond {limit:.3f} m/s: assist withheld"
+
+
+def detect_downhill(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """Moving down the slope (speed and slope of opposite sign) faster than the bound."""
+    x = ev.x
+    v, slope = x.speed_m_s, x.slope_rad
+    limit = cfg.downhill_speed_m_s - cfg.overspeed_hysteresis_m_s if strict else cfg.downhill_speed_m_s
+    if abs(slope) < cfg.downhill_slope_rad or v * slope >= 0.0 or abs(v) <= limit:
+        return None
+    return f"downhill overspeed: {v:.2f} m/s on a {slope:+.3f} rad slope beyond {limit:.3f} m/s"
+
+
+def detect_tip_over(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """Tip-over zone C of fig. 4.8, approximated by a line in the (φ̂, φ̇) phase plane.
+
+    Predicted pitch φ̂ + max(φ̇, 0)·T_look at or above tip_pitch_rad, or nose-up rate at or
+    above tip_pitch_rate_rad_s. Clear side: pitch limit lowered by the hysteresis, rate
+    limit halved.
+    """
+    x = ev.x
+    phi, rate = x.pitch_rad, x.pitch_rate_rad_s
+    predicted = phi + max(rate, 0.0) * cfg.tip_lookahead_s
+    p_lim = cfg.tip_pitch_rad - cfg.tip_hysteresis_rad if strict else cfg.tip_pitch_rad
+    r_lim = 0.5 * cfg.tip_pitch_rate_rad_s if strict else cfg.tip_pitch_rate_rad_s
+    if predicted < p_lim and rate < r_lim:
+        return None
+    return (f"tip-over zone: pitch {phi:.3f} rad, rate {rate:.2f} rad/s, predicted {predicted:.3f} rad "
+            f"(limits {p_lim:.3f} rad, {r_lim:g} rad/s)")
+
+
+def detect_rim_disagree(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """Sum of rim torques against the observer's rider-torque estimate (both referred to θ).
+
+    Only while both rims deliver fresh samples; a stale rim is its own interlock. Clear
+    side: half the bound.
+    """
+    x = ev.x
+    if x.ticks_since_valid[NodeId.RIM_L] >= cfg.stale_periods or x.ticks_since_valid[NodeId.RIM_R] >= cfg.stale_periods:
+        return None
+    rim = x.rim_torque_l_nm + x.rim_torque_r_nm
+    err = rim - x.rider_torque_est_nm
+    limit = 0.5 * cfg.rim_disagree_nm if strict else cfg.rim_disagree_nm
+    if abs(err) <= limit:
+        return None
+    return (f"rim torque {rim:.1f} N·m disagrees with the observer's {x.rider_torque_est_nm:.1f} N·m "
+            f"by {err:+.1f} N·m (limit {limit:g} N·m)")
+
+
+def detect_rim_not_neutral(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """A rim torque at switch-on (ISO 7176-14 8.3, control signal at switch on): a rider
+    pushing, or a sensor offset or stuck, that the feedforward assist would amplify at once."""
+    x = ev.x
+    for node, torque in ((NodeId.RIM_L, x.rim_torque_l_nm), (NodeId.RIM_R, x.rim_torque_r_nm)):
+        if abs(torque) > cfg.rim_neutral_nm and x.ticks_since_valid[node] < cfg.stale_periods:
+            return f"{node.name} torque {torque:.1f} N·m not neutral (limit {cfg.rim_neutral_nm:g} N·m)"
+    return None
+
+
+def rim_loss_scale(ev: Evidence, cfg: SafetyConfig) -> float:
+    return cfg.rim_loss_scale
+
+
+def bus_passive_scale(ev: Evidence, cfg: SafetyConfig) -> float:
+    return cfg.bus_passive_scale
+
+
+def zero_scale(ev: Evidence, cfg: SafetyConfig) -> float:
+    return 0.0
+
+
+# --- plausibility and operator -------------------------------------------------------------
+
+_FLOAT_FIELDS = ("speed_m_s", "pitch_rad", "pitch_rate_rad_s", "slope_rad", "rider_torque_est_nm",
+                 "rim_torque_l_nm", "rim_torque_r_nm", "supply_voltage_v")
+
+
+def detect_input_invalid(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """A non-finite estimate or measurement: every comparison with NaN is False, so no
+    other interlock could see it."""
+    x = ev.x
+    # Fast path: a sum is finite only if every term is (huge finite values that overflow
+    # the sum are not plausible inputs either, and are then named below or reported here).
+    total = (x.speed_m_s + x.pitch_rad + x.pitch_rate_rad_s + x.slope_rad + x.rider_torque_est_nm
+             + x.rim_torque_l_nm + x.rim_torque_r_nm + x.supply_voltage_v + x.motor_temp_c[0] + x.motor_temp_c[1])
+    if math.isfinite(total):
+        return None
+    for name in _FLOAT_FIELDS:
+        value = getattr(x, name)
+        if not math.isfinite(value):
+            return f"input invalid: {name} = {value!r} is not finite"
+    for m in range(2):
+        if not math.isfinite(x.motor_temp_c[m]):
+            return f"input invalid: motor_temp_c[{m}] = {x.motor_temp_c[m]!r} is not finite"
+    return f"input invalid: inputs sum to {total!r} (a value is implausibly large)"
+
+
+def detect_torque_limited(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    return "torque limiter clipped the command" if ev.x.torque_limited else None
+
+
+def detect_operator_stop(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    return "operator stop request: controlled stop" if ev.x.request.stop else None
+
+
+def detect_assist_off(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    return "assist switched OFF: controlled stop" if ev.x.request.assist_mode == AssistMode.OFF else None
+
+
+# --- the table -----------------------------------------------------------------------------
+
+def _motor_rows() -> list[Interlock]:
+    rows: list[Interlock] = []
+    for m, node in enumerate(MOTORS):
+        side = node.name[-1]
+        rows.append(Interlock(
+            FaultCode[f"MOTOR_{side}_FAULT"], f"{node.name} node fault", bind(detect_motor_fault, m), Action.FAULT,
+            detection="health frame reports state FAULT or fault bits != 0",
+            clear="node reports healthy after CLEAR_FAULT", always=True, motor_clearable=True))
+        rows.append(Interlock(
+            FaultCode[f"MOTOR_{side}_TIMEOUT"], f"{node.name} watchdog timeout", bind(detect_motor_timeout, m),
+            Action.FAULT, detection="health frame reports TIMEOUT_LATCHED (its 100 ms command watchdog expired)",
+            clear="node reports healthy after CLEAR_FAULT", always=True, motor_clearable=True))
+    for m, node in enumerate(MOTORS):
+        rows.append(Interlock(
+            FaultCode[f"{node.name}_LOST"], f"{node.name} node lost", bind(detect_motor_lost, int(node)), Action.FAULT,
+            detection="no valid status for {motor_lost_s:g} s",
+            clear="valid status again"))
+    return rows
+
+
+def _node_rows() -> list[Interlock]:
+    rows: list[Interlock] = []
+    for node in NodeId:
+        rim = node in RIMS
+        rows.append(Interlock(
+            REJECTED_CODES[node], f"{node.name} frames rejected", bind(detect_rejected, int(node)), Action.SAFE_STOP,
+            detection=("rejection bucket (+1 a rejected frame, leaking {rejected_leak_frames_s:g} frames/s) "
+                       "reaches {rejected_limit_frames:g} frames"),
+            clear="bucket drained to 0",
+            sensorless_action=Action.DERATE if rim else None, scale=rim_loss_scale if rim else None))
+    for node in NodeId:
+        rim = node in RIMS
+        rows.append(Interlock(
+            STALE_CODES[node], f"{node.name} stale", bind(detect_stale, int(node)), Action.SAFE_STOP,
+            detection="no valid sample for {stale_periods} periods ({stale_ms:g} ms)",
+            clear="valid samples again",
+            sensorless_action=Action.DERATE if rim else None, scale=rim_loss_scale if rim else None))
+    for m, node in enumerate(MOTORS):
+        rows.append(Interlock(
+            FaultCode[f"{node.name}_HEALTH_LOST"], f"{node.name} health lost", bind(detect_health_lost, m),
+            Action.SAFE_STOP, detection="no fresh health frame (the runtime's health timeout)",
+            clear="fresh health frames again"))
+    return rows
+
+
+def _temperature_rows(critical: bool) -> list[Interlock]:
+    rows: list[Interlock] = []
+    for m, node in enumerate(MOTORS):
+        if critical:
+            rows.append(Interlock(
+                FaultCode[f"{node.name}_TEMP_CRITICAL"], f"{node.name} over-temperature", bind(detect_temp_critical, m),
+                Action.SAFE_STOP, detection="temperature >= {temp_critical_c:g} °C",
+                clear="temperature < {temp_critical_clear_c:g} °C"))
+        else:
+            rows.append(Interlock(
+                FaultCode[f"{node.name}_TEMP_HIGH"], f"{node.name} temperature high", bind(detect_temp_high, m),
+                Action.DERATE, detection="temperature > {temp_high_c:g} °C; scale 1 → 0 linearly up to "
+                                         "{temp_critical_c:g} °C",
+                clear="temperature <= {temp_high_clear_c:g} °C", scale=lambda ev, cfg, m=m: temp_high_scale(ev, cfg, m)))
+    return rows
+
+
+def build_interlocks() -> tuple[Interlock, ...]:
+    """The interlock table, in tie-break order."""
+    rows: list[Interlock] = [
+        Interlock(FaultCode.INPUT_INVALID, "input not finite", detect_input_invalid, Action.FAULT,
+                  detection="an estimate or measurement is NaN or infinite",
+                  clear="all inputs finite", always=True),
+        Interlock(FaultCode.BUS_OFF, "CAN bus-off", detect_bus_off, Action.FAULT,
+                  detection="controller reports BUS_OFF", clear="bus not BUS_OFF", always=True),
+        *_motor_rows(),
+        Interlock(FaultCode.LOOP_OVERRUN_FAULT, "loop starved", bind(detect_overruns, "overrun_fault_count"), Action.FAULT,
+                  detection="{overrun_fault_count} consecutive overruns", clear="no overrun"),
+        Interlock(FaultCode.TIP_OVER, "tip-over zone", detect_tip_over, Action.ESTOP,
+                  detection=("φ̂ + max(φ̇, 0)·{tip_lookahead_s:g} s >= {tip_pitch_rad:g} rad, or φ̇ >= "
+                             "{tip_pitch_rate_rad_s:g} rad/s, for {tip_onset_s:g} s"),
+                  clear="predicted pitch < {tip_clear_rad:g} rad and φ̇ < {tip_rate_clear_rad_s:g} rad/s",
+                  onset="tip_onset_s"),
+        *_node_rows(),
+        Interlock(FaultCode.RIM_DISAGREE, "rim sensor implausible", detect_rim_disagree, Action.SAFE_STOP,
+                  detection=("abs(τ_rim,l + τ_rim,r − d̂_rider) > {rim_disagree_nm:g} N·m for {rim_disagree_s:g} s "
+                             "(both rims fresh)"),
+                  clear="disagreement <= {rim_disagree_clear_nm:g} N·m",
+                  sensorless_action=Action.DERATE, latch=True, onset="rim_disagree_s", scale=rim_loss_scale),
+        Interlock(FaultCode.LOOP_OVERRUN, "loop overruns", bind(detect_overruns, "overrun_stop_count"), Action.SAFE_STOP,
+                  detection="{overrun_stop_count} consecutive overruns", clear="fewer consecutive overruns"),
+        Interlock(FaultCode.VOLTAGE_CRITICAL, "supply critically low", detect_voltage_critical, Action.SAFE_STOP,
+                  detection="supply < {voltage_critical_v:g} V for {voltage_onset_s:g} s",
+                  clear="supply >= {voltage_critical_clear_v:g} V", latch=True, onset="voltage_onset_s"),
+        *_temperature_rows(critical=True),
+        Interlock(FaultCode.OVERSPEED_DOWNHILL, "downhill overspeed", detect_downhill, Action.SAFE_STOP,
+                  detection=("moving down a slope of >= {downhill_slope_rad:g} rad faster than "
+                             "{downhill_speed_m_s:g} m/s for {speed_onset_s:g} s"),
+                  clear="speed <= {downhill_clear_m_s:.3f} m/s or off the slope", onset="speed_onset_s"),
+        Interlock(FaultCode.OPERATOR_STOP, "operator stop", detect_operator_stop, Action.SAFE_STOP,
+                  detection="request.stop", clear="request.stop released"),
+        Interlock(FaultCode.ASSIST_OFF, "assist switched off", detect_assist_off, Action.SAFE_STOP,
+                  detection="request.assist_mode is OFF", clear="an assist mode selected"),
+        Interlock(FaultCode.BUS_ERROR_PASSIVE, "CAN error-passive", detect_bus_passive, Action.DERATE,
+                  detection="controller reports ERROR_PASSIVE; scale {bus_passive_scale:g}",
+                  clear="bus ERROR_ACTIVE", scale=bus_passive_scale),
+        Interlock(FaultCode.VOLTAGE_LOW, "supply low", detect_voltage_low, Action.DERATE,
+                  detection=("supply < {voltage_low_v:g} V for {voltage_onset_s:g} s; scale 1 → 0 linearly down "
+                             "to {voltage_critical_v:g} V"),
+                  clear="supply >= {voltage_low_clear_v:g} V", onset="voltage_onset_s", scale=voltage_low_scale),
+        *_temperature_rows(critical=False),
+        Interlock(FaultCode.OVERSPEED, "overspeed", detect_overspeed, Action.DERATE,
+                  detection="abs(v̂) > {overspeed_m_s:.3f} m/s ({overspeed_kmh:g} km/h) for {speed_onset_s:g} s; "
+                            "scale 0",
+                  clear="abs(v̂) <= {overspeed_clear_m_s:.3f} m/s", onset="speed_onset_s", scale=zero_scale),
+        Interlock(FaultCode.RIM_NOT_NEUTRAL, "rim torque at switch-on", detect_rim_not_neutral, Action.SAFE_STOP,
+                  detection="abs(rim torque) > {rim_neutral_nm:g} N·m on a fresh rim, in STANDBY",
+                  clear="both rims within {rim_neutral_nm:g} N·m",
+                  sensorless_action=Action.NONE, gate_only=True),
+        Interlock(FaultCode.TORQUE_LIMITED, "torque limited", detect_torque_limited, Action.WARN,
+                  detection="the torque / torque-rate limiter clipped last period's command",
+                  clear="not clipped"),
+    ]
+    codes = [r.code for r in rows]
+    assert len(set(codes)) == len(codes), "duplicate FaultCode in the interlock table"
+    return tuple(rows)
+
+
+INTERLOCKS: tuple[Interlock, ...] = build_interlocks()
+
+
+def template_values(cfg: SafetyConfig) -> dict[str, float]:
+    """Config fields plus the derived values the docs templates name."""
+    values: dict[str, float] = {name: getattr(cfg, name) for name in cfg.__dataclass_fields__}
+    values.update(
+        stale_ms=round(cfg.stale_periods * cfg.dt_s * 1000.0, 6),
+        overspeed_kmh=round(cfg.overspeed_m_s / KMH, 3),
+        overspeed_clear_m_s=cfg.overspeed_m_s - cfg.overspeed_hysteresis_m_s,
+        downhill_clear_m_s=cfg.downhill_speed_m_s - cfg.overspeed_hysteresis_m_s,
+        tip_clear_rad=round(cfg.tip_pitch_rad - cfg.tip_hysteresis_rad, 6),
+        tip_rate_clear_rad_s=0.5 * cfg.tip_pitch_rate_rad_s,
+        rim_disagree_clear_nm=0.5 * cfg.rim_disagree_nm,
+        voltage_low_clear_v=cfg.voltage_low_v + cfg.voltage_hysteresis_v,
+        voltage_critical_clear_v=cfg.voltage_critical_v + cfg.voltage_hysteresis_v,
+        temp_high_clear_c=cfg.temp_high_c - cfg.temp_hysteresis_c,
+        temp_critical_clear_c=cfg.temp_critical_c - cfg.temp_hysteresis_c,
+    )
+    return values
