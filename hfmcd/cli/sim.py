@@ -1,0 +1,213 @@
+"""`hfmcd sim`: run the simulated chair nodes on a CAN bus (vcan0 by default).
+
+    hfmcd sim                         nodes on socketcan vcan0 until Ctrl-C
+    hfmcd sim --duration 10 --fault RIM_R:corrupt_crc
+    hfmcd sim --demo                  nodes + a small SYNC master on an in-process virtual
+                                      bus, simulated clock; prints a traffic summary
+
+The plant (``--scenario``, issue 4) plugs in as another physical source; until it is wired
+in, the nodes take constant values (``--source constant``) or a CSV trace (``--trace``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import itertools
+import sys
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from hfmcd.bus import BusConfig, CanPort, line_rate_hz, open_bus
+from hfmcd.cli.main import EXIT_FAILURE, EXIT_OK
+from hfmcd.errors import ParameterError
+from hfmcd.protocol import Codec, DaemonStatus, Sync, TorqueCommand
+from hfmcd.protocol.samples import MotorHealth, Side
+from hfmcd.sim.nodes import NODE_NAMES, NodeRunner, SimulatedChairNodes
+from hfmcd.sim.sources import ConstantSource, PhysicalSource, TraceSource
+from hfmcd.types import AssistMode, MotorMode, MotorState, RxStatus, SafetyState
+
+# --fault KIND -> FaultInjection changes ("babble" floods at the bus's full rate).
+FAULT_KINDS = ("silent", "stuck", "corrupt_crc", "freeze_counter", "counter_jump", "wrong_dlc", "babble")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("sim", help="run the simulated CAN nodes (motors, rims, IMU)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--interface", default="socketcan", help="python-can interface (default socketcan)")
+    p.add_argument("--channel", default="vcan0", help="CAN channel (default vcan0)")
+    p.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1000000)")
+    p.add_argument("--source", choices=("constant", "trace"), default="constant",
+                   help="where physical values come from (default constant)")
+    p.add_argument("--trace", metavar="CSV", help="trace file for --source trace (t_s + SensorValues columns)")
+    p.add_argument("--scenario", metavar="NAME", help="drive the nodes from the plant simulator (issue 4)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C; demo: 3)")
+    p.add_argument("--watchdog", type=float, default=0.1, metavar="S", help="motor command watchdog (default 0.1 s)")
+    p.add_argument("--fault", action="append", default=[], metavar="NODE:KIND",
+                   help=f"inject a fault; NODE one of {', '.join(NODE_NAMES)}, KIND one of {', '.join(FAULT_KINDS)}")
+    p.add_argument("--seed", type=int, default=0, help="seed of the nodes' noise generators")
+    p.add_argument("--demo", action="store_true",
+                   help="in-process virtual bus with a SYNC master; print a traffic summary")
+    p.add_argument("--rate", type=float, default=100.0, help="demo SYNC rate, Hz (default 100)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.scenario:
+        if importlib.util.find_spec("hfmcd.sim.scenarios") is None:
+            print("hfmcd sim: plant not available yet (hfmcd.sim.scenarios is missing)", file=sys.stderr)
+        else:
+            print("hfmcd sim: the plant is not wired into `hfmcd sim` yet (issue 4)", file=sys.stderr)
+        return EXIT_FAILURE
+    source = make_source(args.source, args.trace)
+    if args.demo:
+        result = run_demo(duration_s=args.duration or 3.0, rate_hz=args.rate, faults=args.fault,
+                          watchdog_s=args.watchdog, source=source, seed=args.seed,
+                          bitrate=args.bitrate)
+        result.print(sys.stdout)
+        return EXIT_OK
+    config = BusConfig(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
+    nodes = SimulatedChairNodes.create(source, seed=args.seed, watchdog_s=args.watchdog)
+    apply_faults(nodes, args.fault, config.bitrate)
+    with open_bus(config, accept_ids=nodes.rx_ids) as port:
+        runner = NodeRunner(port, nodes)
+        print(f"hfmcd sim: {len(nodes.nodes)} nodes on {config.interface}:{config.channel}"
+              f"{'' if args.duration is None else f' for {args.duration} s'} (Ctrl-C stops)", file=sys.stderr)
+        try:
+            runner.run(args.duration)
+        except KeyboardInterrupt:
+            pass
+        print_node_summary(nodes, port, sys.stdout)
+    return EXIT_OK
+
+
+def make_source(kind: str, trace: str | None) -> PhysicalSource:
+    if kind == "trace":
+        if not trace:
+            raise ParameterError("--trace", trace, "a CSV file is needed with --source trace")
+        return TraceSource.from_csv(trace)
+    return ConstantSource()
+
+
+def apply_faults(nodes: SimulatedChairNodes, specs: Sequence[str], bitrate: int) -> None:
+    """Apply ``NODE:KIND`` fault specifications (``--fault``)."""
+    for spec in specs:
+        name, _, kind = spec.partition(":")
+        if name not in nodes.nodes or kind not in FAULT_KINDS:
+            raise ParameterError("--fault", spec, f"must be NODE:KIND with NODE in {', '.join(nodes.nodes)} "
+                                 f"and KIND in {', '.join(FAULT_KINDS)}")
+        node = nodes[name]
+        if kind == "babble":
+            node.inject(babble_rate_hz=line_rate_hz(bitrate, 8))
+        elif kind == "counter_jump":
+            node.inject(counter_jump=5)
+        elif kind == "wrong_dlc":
+            node.inject(wrong_dlc=8 if name == "IMU" else 2)
+        else:
+            node.inject(**{kind: True})
+
+
+# ---------------------------------------------------------------------- demo
+@dataclass
+class DemoResult:
+    """What the demo's master saw, and the nodes' own view."""
+
+    duration_s: float
+    rate_hz: float
+    commands_stop_s: float
+    received: dict[str, Counter[str]] = field(default_factory=dict)   # master: message -> status -> n
+    health_state: dict[str, MotorState] = field(default_factory=dict)  # last MotorHealth state
+    nodes: SimulatedChairNodes | None = None
+    master: CanPort | None = None
+    node_port: CanPort | None = None
+
+    def print(self, out: TextIO) -> None:
+        p = lambda s="": print(s, file=out)  # noqa: E731
+        p(f"hfmcd sim --demo: {self.duration_s:g} s simulated, SYNC at {self.rate_hz:g} Hz, "
+          f"torque commands until t = {self.commands_stop_s:g} s (in-process virtual bus)")
+        p("frames the master received, by E2E status:")
+        for name in sorted(self.received):
+            statuses = ", ".join(f"{s} {n}" for s, n in sorted(self.received[name].items()))
+            p(f"  {name:<15} {sum(self.received[name].values()):>6}  {statuses}")
+        assert self.nodes is not None and self.master is not None and self.node_port is not None
+        p(f"master port: {_port_line(self.master)}")
+        print_node_summary(self.nodes, self.node_port, out)
+        p("motor health as reported on the bus: " + ", ".join(
+            f"{k} {v.name}" for k, v in sorted(self.health_state.items())))
+
+
+def _port_line(port: CanPort) -> str:
+    s = port.stats
+    return (f"rx {s.rx_frames}, filtered {s.rx_filtered}, tx {s.tx_frames}, tx full {s.tx_buffer_full}, "
+            f"tx errors {s.tx_errors}, budget exhausted {s.rx_budget_exhausted}, bus {port.bus_state.name}")
+
+
+def print_node_summary(nodes: SimulatedChairNodes, port: CanPort, out: TextIO) -> None:
+    print(f"node port: {_port_line(port)}", file=out)
+    for name, node in nodes.nodes.items():
+        s = node.stats
+        line = (f"  {name:<8} rx {s.received:>6} rejected {dict(s.rejected) or 0}  "
+                f"answered {s.syncs_answered}  sent {s.sent}")
+        if s.babbled or s.silenced:
+            line += f"  babbled {s.babbled} silenced {s.silenced}"
+        state = getattr(node, "state", None)
+        if state is not None:
+            m: Any = node
+            line += f"  state {state.name}, torque {m.torque_nm:.2f} N·m, watchdog trips {m.watchdog_trips}"
+            if m.latched_at_ns is not None and m.last_valid_command_ns is not None:
+                line += f" ({(m.latched_at_ns - m.last_valid_command_ns) / 1e6:.1f} ms after the last valid command)"
+        print(line, file=out)
+
+
+def run_demo(*, duration_s: float = 3.0, rate_hz: float = 100.0, faults: Sequence[str] = (),
+             watchdog_s: float = 0.1, source: PhysicalSource | None = None, seed: int = 0,
+             bitrate: int = 1_000_000, commands_stop_s: float | None = None,
+             torque_nm: float = 2.0) -> DemoResult:
+    """Nodes and a SYNC master in lockstep on a simulated clock over python-can's virtual bus.
+
+    Each period: SYNC; the nodes answer; the master drains and decodes the answers; it sends
+    both torque commands (until ``commands_stop_s``, default two thirds of the run, so the
+    watchdog is seen to trip) and DaemonStatus at 10 Hz; the nodes handle them and poll.
+    """
+    if not (0 < duration_s <= 600 and 1 <= rate_hz <= 1000):
+        raise ParameterError("demo", (duration_s, rate_hz), "duration in (0, 600] s, rate in [1, 1000] Hz")
+    stop_s = duration_s * 2 / 3 if commands_stop_s is None else commands_stop_s
+    clock = [0]
+    now = lambda: clock[0]  # noqa: E731
+    channel = f"hfmcd-sim-demo-{id(clock)}"
+    config = BusConfig(interface="virtual", channel=channel, bitrate=bitrate, kernel_timestamps=False)
+    codec = Codec.load()
+    nodes = SimulatedChairNodes.create(source or ConstantSource(), seed=seed, watchdog_s=watchdog_s)
+    apply_faults(nodes, faults, bitrate)
+    result = DemoResult(duration_s, rate_hz, stop_s, nodes=nodes)
+    period_ns = round(1e9 / rate_hz)
+    status_every = max(1, round(rate_hz / 10))
+    with open_bus(config, codec=codec, node="HFMCD", clock_ns=now) as master, \
+            open_bus(config, accept_ids=nodes.rx_ids, clock_ns=now) as node_port:
+        result.master, result.node_port = master, node_port
+        runner = NodeRunner(node_port, nodes, clock_ns=now, rx_budget=10 ** 6)
+        for k in itertools.count():
+            t = k * period_ns
+            if t >= duration_s * 1e9:
+                break
+            clock[0] = t
+            master.send(codec.encode(Sync(k % 256)))
+            runner.step()
+            for rx in master.drain(10 ** 6):
+                if rx.is_error:
+                    continue
+                d = codec.decode(rx.arbitration_id, rx.data)
+                name = d.name or f"0x{rx.arbitration_id:03X}"
+                result.received.setdefault(name, Counter())[RxStatus(d.status).name] += 1
+                if type(d.sample) is MotorHealth:
+                    result.health_state[f"MOTOR_{d.sample.side.name}"] = d.sample.state
+            if t < stop_s * 1e9:
+                for side in Side:
+                    master.send(codec.encode(TorqueCommand(side, torque_nm, MotorMode.TORQUE)))
+            if k % status_every == 0:
+                master.send(codec.encode(DaemonStatus(SafetyState.ACTIVE, 0, AssistMode.CONVENTIONAL)))
+            clock[0] = t + period_ns // 2
+            runner.step()
+    return result
