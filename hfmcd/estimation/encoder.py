@@ -1,0 +1,61 @@
+"""Encoder counts: unwrapping the bus's wrapping counter, counts to radians (L1, pure).
+
+The motor nodes report a 16-bit unsigned count that wraps (TickInput.encoder_count_l/r,
+0..65535). The core unwraps it so that the record keeps what the bus said
+(docs/architecture.md). Between two samples the count is taken to have moved by the
+shortest signed distance modulo 2^16, so a gap is unambiguous while the wheel turns
+less than 32768 counts between samples: 8 revolutions at 4096 counts/rev, about 7 s at
+the 6 km/h speed limit. After a longer gap (the node was lost) the caller re-initialises.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import NamedTuple
+
+from hfmcd.errors import ParameterError
+
+ENCODER_MODULUS = 1 << 16
+
+
+class EncoderUnwrapperState(NamedTuple):
+    initialised: bool = False
+    last_raw: int = 0        # last raw count, 0..modulus-1
+    unwrapped: int = 0       # counts since the first sample (plus that sample's raw value)
+
+
+class EncoderUnwrapper:
+    """Wrapping counter -> unbounded integer count; pure, state in a NamedTuple."""
+
+    def __init__(self, modulus: int = ENCODER_MODULUS) -> None:
+        if not (isinstance(modulus, int) and modulus >= 4):
+            raise ParameterError("modulus", modulus, "must be an int >= 4")
+        self.modulus = modulus
+        self._half = modulus // 2
+
+    def initial_state(self) -> EncoderUnwrapperState:
+        """Not yet initialised: the first sample sets the unwrapped count to its raw value."""
+        return EncoderUnwrapperState()
+
+    def step(self, state: EncoderUnwrapperState, raw_count: int
+             ) -> tuple[EncoderUnwrapperState, int]:
+        """Feed one raw count (0..modulus-1); return the unwrapped count.
+
+        A raw count outside the range raises ParameterError (the codec rejects such a
+        frame before it gets here, so this is a caller's bug, not a bus fault).
+        """
+        if not (isinstance(raw_count, numbers.Integral) and not isinstance(raw_count, bool)
+                and 0 <= raw_count < self.modulus):
+            raise ParameterError("raw_count", raw_count, f"must be an int in [0, {self.modulus})")
+        raw_count = int(raw_count)
+        if not state.initialised:
+            return EncoderUnwrapperState(True, raw_count, raw_count), raw_count
+        delta = (raw_count - state.last_raw + self._half) % self.modulus - self._half
+        unwrapped = state.unwrapped + delta
+        return EncoderUnwrapperState(True, raw_count, unwrapped), unwrapped
+
+
+def counts_to_rad(count: int, counts_per_rev: int) -> float:
+    """Wheel angle in rad of an (unwrapped) count."""
+    return count * (2.0 * math.pi / counts_per_rev)

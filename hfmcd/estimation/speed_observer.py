@@ -1,0 +1,220 @@
+"""Instantaneous speed observer with a latched predicted error, appendix B (L1, pure).
+
+One per wheel. Model (B.2) with state x = (ω, θ, d), input u = τ (the wheel's torque),
+output θ from the encoder::
+
+    J ω̇ + B ω = τ + d,   θ̇ = ω,   ḋ = 0
+    A = [[-B/J, 0, 1/J], [1, 0, 0], [0, 0, 0]],  B = [1/J, 0, 0]ᵀ,  C_d = [0, 1, 0]
+
+discretised by ZOH (scipy; exact, where (B.2) writes B_d to first order as T/J).
+Observer (B.1), current-estimate form::
+
+    x⁻[n] = A_d x̂[n-1] + B_d u[n-1]
+    x̂[n]  = x⁻[n] + L ε[n]
+
+A coarse encoder gives a precise angle only when a count changes (the angle is then
+at the edge just crossed). The output error ε_y[n] = y[n] − C_d x⁻[n] is therefore
+measured only under the update conditions of appendix B:
+
+1. a new pulse: y is the edge just crossed, count·q moving forward, (count+1)·q backward;
+2. the observation error is bigger than the resolution: x⁻'s angle has left the interval
+   [count·q, (count+1)·q) the encoder says the wheel is in; y is the nearest end of it.
+
+Otherwise (B.6)–(B.8) feed back the predicted error instead of nothing (the latch of
+fig. B.4): the error at the last update is modelled as a pure angle error E1 ε_yn (B.7)
+and propagated through the corrected error dynamics. This is done with a three-float
+"shadow" error z, which equals ((I − L C_d) A_d)^k E1 ε_yn after k steps::
+
+    at an update:    z = (I − L C_d) E1 ε_yn
+    otherwise:       z⁻ = A_d z,  ε_y[n] = C_d z⁻,  z = z⁻ − L ε_y[n]
+
+so that ε_y[n+k] = C_d A_d ((I − L C_d) A_d)^k E1 ε_yn, (B.6) counted from the update.
+The noise-free error transition over one update followed by K latched steps is then
+
+    G3(K+1) = A_d^K M (I − E1 C_d A_d) + M^(K+1) E1 C_d A_d,   M = (I − L C_d) A_d,
+
+which is (B.14) with the latched error taken as the a-priori error C_d A_d e[n] that the
+encoder can measure; (B.14) as printed projects with C_d instead of C_d A_d, which agrees
+in its θ column exactly and elsewhere to O(T). tests/unit/test_speed_observer.py checks
+both. With ``latched_error=False`` the observer is the conventional switch of (B.3).
+
+L places the eigenvalues of M = (I − L C_d) A_d at exp(s_i T) for the continuous poles
+s_i of the config (scipy.signal.place_poles on the pair (A_dᵀ, (C_d A_d)ᵀ)).
+
+A hub motor's encoder measures the wheel against the frame, so with such encoders ω̂ is
+the wheel's speed relative to the frame, θ̇ + φ̇; the wheel's speed over the ground is
+ω̂ minus the pitch rate (the gyro, or the operational observer's φ̇). On level ground the
+two agree; in a wheelie they differ by up to ~0.5 rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.signal import place_poles
+
+from hfmcd.errors import ParameterError
+from hfmcd.estimation._common import check_dt, check_nonnegative, check_pole_dt, zoh
+from hfmcd.types import require_positive
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedObserverConfig:
+    """Parameters of one wheel's instantaneous speed observer.
+
+    J_n, B_n: the wheel's nominal inertia and damping (defaults: half of ChairModel's
+    J_theta, B_theta, docs/architecture.md). poles_rad_s: continuous-time poles of the
+    corrected error dynamics, three distinct negative reals with |s| dt <= 0.5; the
+    defaults were chosen on simulated low-speed runs (docs/estimation.md).
+    """
+
+    J_n: float = 4.6                   # kg·m²
+    B_n: float = 0.5                   # N·m·s/rad
+    counts_per_rev: int = 4096         # encoder counts per wheel revolution
+    dt: float = 0.002                  # s
+    poles_rad_s: tuple[float, float, float] = (-20.0, -30.0, -40.0)
+    latched_error: bool = True         # False: conventional observer (B.3)
+
+    def __post_init__(self) -> None:
+        require_positive("J_n", self.J_n)
+        check_nonnegative("B_n", self.B_n)
+        if not (isinstance(self.counts_per_rev, numbers.Integral)
+                and not isinstance(self.counts_per_rev, bool) and self.counts_per_rev >= 1):
+            raise ParameterError("counts_per_rev", self.counts_per_rev, "must be an int >= 1")
+        check_dt(self.dt)
+        poles = self.poles_rad_s
+        if not (isinstance(poles, tuple) and len(poles) == 3):
+            raise ParameterError("poles_rad_s", poles, "must be a tuple of 3 negative reals")
+        for p in poles:
+            if not (isinstance(p, (int, float)) and math.isfinite(p) and p < 0.0):
+                raise ParameterError("poles_rad_s", poles,
+                                     "must be 3 finite negative reals (rad/s)")
+            check_pole_dt("poles_rad_s", -p, self.dt)
+        ordered = sorted(poles)
+        if min(b - a for a, b in zip(ordered, ordered[1:])) < 1e-3 * abs(ordered[0]):
+            raise ParameterError("poles_rad_s", poles,
+                                 "must be distinct (single-output pole placement)")
+
+
+class SpeedObserverState(NamedTuple):
+    omega: float = 0.0          # rad/s, ω̂
+    theta: float = 0.0          # rad, θ̂
+    d: float = 0.0              # N·m, d̂
+    z_omega: float = 0.0        # shadow error (predicted error model), see module doc
+    z_theta: float = 0.0
+    z_d: float = 0.0
+    last_count: int = 0
+    initialised: bool = False
+    rejected: int = 0           # non-finite torques, taken as 0 N·m
+
+
+class InstantaneousSpeedObserver:
+    """Appendix B's observer for one wheel; see the module docstring.
+
+    Attributes: ``A_d, B_d, C_d`` (numpy), ``L`` (3x1), ``M = (I − L C_d) A_d``,
+    ``resolution_rad`` = 2π / counts_per_rev.
+    """
+
+    def __init__(self, config: SpeedObserverConfig | None = None) -> None:
+        cfg = config if config is not None else SpeedObserverConfig()
+        if not isinstance(cfg, SpeedObserverConfig):
+            raise ParameterError("config", cfg, "must be a SpeedObserverConfig")
+        self.config = cfg
+        j, b = cfg.J_n, cfg.B_n
+        a = np.array([[-b / j, 0.0, 1.0 / j], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])   # (B.2)
+        self.A_d, self.B_d = zoh(a, np.array([[1.0 / j], [0.0], [0.0]]), cfg.dt)
+        self.C_d = np.array([[0.0, 1.0, 0.0]])
+        z = np.exp(np.array(cfg.poles_rad_s) * cfg.dt)
+        res = place_poles(self.A_d.T, (self.C_d @ self.A_d).T, z)
+        self.L = res.gain_matrix.T                                          # 3x1
+        self.M = (np.eye(3) - self.L @ self.C_d) @ self.A_d
+        achieved = np.sort(np.linalg.eigvals(self.M).real)
+        if not np.allclose(achieved, np.sort(z), rtol=0.0, atol=1e-9):
+            raise ParameterError("poles_rad_s", cfg.poles_rad_s,
+                                 f"could not be placed (got z = {achieved})")
+        self.resolution_rad = 2.0 * math.pi / cfg.counts_per_rev
+        ad, bd, lv = self.A_d, self.B_d[:, 0], self.L[:, 0]
+        # A_d = [[a00, 0, a02], [a10, 1, a12], [0, 0, 1]], B_d = [b0, b1, 0]ᵀ: θ drives
+        # nothing and d is constant; the unrolled step relies on it.
+        if not (ad[0, 1] == 0.0 and ad[1, 1] == 1.0 and np.array_equal(ad[2], [0.0, 0.0, 1.0])
+                and bd[2] == 0.0):
+            raise AssertionError("A_d/B_d lost the structure the unrolled step assumes")
+        self._a = tuple(float(v) for v in (ad[0, 0], ad[0, 2], ad[1, 0], ad[1, 2],
+                                            bd[0], bd[1]))
+        self._l = tuple(float(v) for v in lv)
+        self._latched = bool(cfg.latched_error)
+
+    def initial_state(self) -> SpeedObserverState:
+        """Not initialised: the first valid count sets θ̂ to the middle of its interval."""
+        return SpeedObserverState()
+
+    def step(self, state: SpeedObserverState, encoder_count_unwrapped: int,
+             torque_nm: float, *, valid: bool = True
+             ) -> tuple[SpeedObserverState, float]:
+        """One sample: the unwrapped count now, the torque that acted over the last period.
+
+        valid=False (no encoder sample this tick): predict with the latched error and keep
+        the last count. Returns (state, ω̂ in rad/s).
+        """
+        if not valid:
+            if not state.initialised:
+                return state, 0.0
+            s = self.advance(state, torque_nm, None)
+            return s, s.omega
+        count = int(encoder_count_unwrapped)
+        q = self.resolution_rad
+        if not state.initialised:
+            s = SpeedObserverState(0.0, (count + 0.5) * q, 0.0, 0.0, 0.0, 0.0, count, True,
+                                   state.rejected)
+            return s, 0.0
+        a00, a02, a10, a12, b0, b1 = self._a
+        u = torque_nm if math.isfinite(torque_nm) else 0.0
+        theta_p = a10 * state.omega + state.theta + a12 * state.d + b1 * u
+        last = state.last_count
+        if count != last:                                 # condition 1: a new pulse
+            y: float | None = count * q if count > last else (count + 1) * q
+        elif theta_p < count * q:                         # condition 2: θ⁻ left the
+            y = count * q                                 # interval the count allows
+        elif theta_p > (count + 1) * q:
+            y = (count + 1) * q
+        else:
+            y = None
+        s = self.advance(state, torque_nm, y)
+        if count != last:
+            s = s._replace(last_count=count)
+        return s, s.omega
+
+    def advance(self, state: SpeedObserverState, torque_nm: float,
+                theta_meas_rad: float | None) -> SpeedObserverState:
+        """The observer law (B.8) for one step, with the update decision made by the caller.
+
+        theta_meas_rad: the measured angle y[n] (update: ε_y = y − C_d x⁻, latched), or None
+        (feed back the predicted error (B.6), or nothing if latched_error is False).
+        """
+        a00, a02, a10, a12, b0, b1 = self._a
+        l0, l1, l2 = self._l
+        rejected = state.rejected
+        u = torque_nm
+        if not math.isfinite(u):
+            u, rejected = 0.0, rejected + 1
+        w, th, d = state.omega, state.theta, state.d
+        w_p = a00 * w + a02 * d + b0 * u
+        th_p = a10 * w + th + a12 * d + b1 * u
+        if theta_meas_rad is not None:
+            eps = theta_meas_rad - th_p                         # measured ε_yn
+            zw, zt, zd = -l0 * eps, (1.0 - l1) * eps, -l2 * eps   # (I − L C_d) E1 ε_yn
+        elif self._latched:
+            zw0, zt0, zd0 = state.z_omega, state.z_theta, state.z_d
+            zw_p = a00 * zw0 + a02 * zd0                        # z⁻ = A_d z
+            zt_p = a10 * zw0 + zt0 + a12 * zd0
+            eps = zt_p                                          # (B.6): C_d z⁻
+            zw, zt, zd = zw_p - l0 * eps, zt_p - l1 * eps, zd0 - l2 * eps
+        else:
+            eps = 0.0                                           # (B.3): no feedback
+            zw = zt = zd = 0.0
+        return SpeedObserverState(w_p + l0 * eps, th_p + l1 * eps, d + l2 * eps,
+                                  zw, zt, zd, state.last_count, state.initialised, rejected)
