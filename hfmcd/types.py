@@ -107,13 +107,13 @@ class ChairModel:
     track_m: float = 0.56
     J_theta: float = 9.2        # kg·m², (M+m) r² + wheel inertia, referred to θ
     B_theta: float = 1.0        # N·m·s/rad, viscous rolling loss referred to θ
-    J_yaw: float = 4.0          # kg·m², referred to θ_r − θ_l
+    J_yaw: float = 4.29         # kg·m², referred to θ_r − θ_l
     B_yaw: float = 1.0          # N·m·s/rad
-    J_phi: float = 25.0         # kg·m², body pitch about the axle (3.8)
+    J_phi: float = 25.4         # kg·m², body pitch about the axle (3.8)
     B_phi: float = 5.0          # N·m·s/rad
     # (4.5): body pitch at which the centre of gravity of rider plus chair stands above the
     # axle (the balance point of a wheelie); at rest on the casters (φ = 0) the CoG lies ahead.
-    phi0_rad: float = 0.10
+    phi0_rad: float = 0.20
     encoder_counts_per_rev: int = 4096
 
     def __post_init__(self) -> None:

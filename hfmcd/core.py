@@ -1,0 +1,403 @@
+"""The pure core: one control period, ``step(state, tick_input, params) -> (state, output)``.
+
+read → update → write happens in the runtime; this module is the *update*. It runs, in
+order (docs/architecture.md, DESIGN.md sections 3–6):
+
+1. estimation — encoder unwrapping; appendix B's speed observer per wheel; chapter 3's
+   operational state observer (3.9)–(3.19); the reaction torque observer of figs. 5.6/5.7
+   per wheel; the situation classifier of §3.4.4;
+2. control — the controllers of the selected :class:`~hfmcd.types.AssistMode`
+   (table of DESIGN.md section 5), each contribution kept so that a log explains every
+   torque;
+3. safety — :class:`~hfmcd.safety.SafetyMonitor` ranks every interlock and sets the
+   state, the assist scale and the motor mode;
+4. limits — :class:`~hfmcd.control.TorqueLimiter` clamps magnitude and rate, last.
+
+Nothing here reads a clock or does I/O: the same tick inputs give the same outputs bit for
+bit, which is what makes ``hfmcd replay --check`` exact.
+
+Wheel speeds. The hub motors' encoders measure the wheel against the frame
+(θ_enc = θ + φ, see :mod:`hfmcd.estimation.operational_observer`), so the per-wheel
+ground speed used by the per-wheel blocks is ω_i = ω̂_enc,i − φ̇̂.
+
+Tip-over protection (4.7) gives an assist ratio α ∈ [0, α_max]; the core applies it as the
+factor α/α_max on every assist contribution (feedforward, sensorless, one-hand), not on
+the lateral and attenuation feedback, which stabilise rather than propel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import NamedTuple
+
+from hfmcd.control import (
+    FeedforwardAssist,
+    FeedforwardConfig,
+    ForwardAttenuation,
+    ForwardAttenuationConfig,
+    LateralForceConfig,
+    LateralForceType,
+    LateralPositionConfig,
+    LateralPositionType,
+    OneHandConfig,
+    OneHandPropulsion,
+    SensorlessAssist,
+    SensorlessAssistConfig,
+    TipOverConfig,
+    TipOverProtection,
+    TorqueLimiter,
+)
+from hfmcd.errors import ParameterError
+from hfmcd.estimation import (
+    DisturbanceObserver,
+    EncoderUnwrapper,
+    GyroBiasConfig,
+    GyroBiasEstimator,
+    InstantaneousSpeedObserver,
+    ObserverConfig,
+    OperationalStateObserver,
+    Situation,
+    SituationClassifier,
+    SituationConfig,
+    SpeedObserverConfig,
+    counts_to_rad,
+)
+from hfmcd.safety import SafetyConfig, SafetyDecision, SafetyInputs, SafetyMonitor, advance_staleness
+from hfmcd.safety.inputs import NEVER_SEEN
+from hfmcd.types import (
+    NODE_COUNT,
+    AssistMode,
+    ChairModel,
+    MotorMode,
+    NodeId,
+    SafetyState,
+    TickInput,
+)
+
+LATERAL_TYPES = ("none", "force", "position")
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Every design choice of the core, validated once (each block validates its own).
+
+    Built from the parameter schema by :func:`hfmcd.params.core_config.core_config`, or
+    directly in tests. Frozen and hashable: the core built from it is cached.
+    """
+
+    dt: float = 0.002
+    chair: ChairModel = field(default_factory=ChairModel)
+    observer: ObserverConfig | None = None           # None: defaults for chair and dt
+    speed_observer: SpeedObserverConfig | None = None
+    gyro_bias: GyroBiasConfig | None = None
+    situation: SituationConfig | None = None
+    dob_cutoff_rad_s: float = 50.0
+    feedforward: FeedforwardConfig = field(default_factory=FeedforwardConfig)
+    tipover: TipOverConfig | None = None
+    tipover_enabled: bool = True
+    attenuation: ForwardAttenuationConfig | None = None
+    attenuation_enabled: bool = True
+    lateral_type: str = "force"
+    lateral_force: LateralForceConfig | None = None
+    lateral_position: LateralPositionConfig | None = None
+    sensorless: SensorlessAssistConfig | None = None
+    onehand: OneHandConfig | None = None
+    safety: SafetyConfig | None = None
+    max_torque_nm: float = 30.0
+    max_torque_rate_nm_s: float = 300.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.dt, float) and 1e-4 <= self.dt <= 0.05):
+            raise ParameterError("dt", self.dt, "must be a float in [0.0001, 0.05] s")
+        if self.lateral_type not in LATERAL_TYPES:
+            raise ParameterError("lateral_type", self.lateral_type, f"must be one of {LATERAL_TYPES}")
+        if not (0.0 < self.max_torque_nm <= 80.0):
+            raise ParameterError("max_torque_nm", self.max_torque_nm, "must be in (0, 80] N·m")
+        if not (0.0 < self.max_torque_rate_nm_s <= 10_000.0):
+            raise ParameterError("max_torque_rate_nm_s", self.max_torque_rate_nm_s, "must be in (0, 10000] N·m/s")
+
+
+class Estimate(NamedTuple):
+    """What the chair is doing (recorded on `/state`)."""
+
+    velocity_m_s: float        # v̂ = r θ̇̂, forward
+    theta_dot_rad_s: float     # mean wheel speed, ground-referenced
+    omega_l_rad_s: float       # per-wheel ground speed (speed observer − φ̇̂)
+    omega_r_rad_s: float
+    pitch_rad: float           # φ̂, nose-up positive
+    pitch_rate_rad_s: float
+    d_theta_nm: float          # d̂_θ of (3.7)
+    d_phi_nm: float
+    d_hat_l_nm: float          # reaction torque observer per wheel (figs. 5.6/5.7)
+    d_hat_r_nm: float
+    rider_torque_est_nm: float  # d̂_l + d̂_r less the gravity of the slope estimate
+    heading_rad: float         # ψ = r (θ_r − θ_l) / track, positive left
+    situation: Situation
+    slope_rad: float
+
+
+class Contributions(NamedTuple):
+    """Each controller's torque per wheel before the safety gate (recorded on `/command`)."""
+
+    feedforward_l_nm: float = 0.0
+    feedforward_r_nm: float = 0.0
+    sensorless_l_nm: float = 0.0
+    sensorless_r_nm: float = 0.0
+    onehand_l_nm: float = 0.0
+    onehand_r_nm: float = 0.0
+    attenuation_l_nm: float = 0.0
+    attenuation_r_nm: float = 0.0
+    lateral_l_nm: float = 0.0
+    lateral_r_nm: float = 0.0
+    tipover_factor: float = 1.0   # α/α_max of (4.7) applied to the assist terms
+    requested_l_nm: float = 0.0   # sum, before scale and limits
+    requested_r_nm: float = 0.0
+
+
+class TickOutput(NamedTuple):
+    """Everything one period decided: the commands and why."""
+
+    tick: int
+    torque_l_nm: float
+    torque_r_nm: float
+    motor_mode: MotorMode
+    limited: bool
+    estimate: Estimate
+    contributions: Contributions
+    safety: SafetyDecision
+
+
+class CoreState(NamedTuple):
+    """The core's whole memory: a plain value (tuples of floats and ints)."""
+
+    enc_l: tuple
+    enc_r: tuple
+    speed_l: tuple
+    speed_r: tuple
+    gyro_bias: tuple
+    observer: tuple
+    observer_started: bool
+    dob_l: tuple
+    dob_r: tuple
+    situation: tuple
+    feedforward: tuple
+    attenuation: tuple
+    lateral: tuple
+    sensorless_l: tuple
+    sensorless_r: tuple
+    onehand: tuple
+    safety: tuple
+    limiter: tuple
+    ticks_since_valid: tuple[int, ...]
+    last_torque_l_nm: float
+    last_torque_r_nm: float
+    last_lateral_nm: float
+    last_limited: bool
+    mode: AssistMode          # the mode whose controller states are live
+
+
+class Core:
+    """The core built once from a :class:`CoreConfig` (block pattern of docs/architecture.md)."""
+
+    def __init__(self, config: CoreConfig) -> None:
+        c = config
+        self.config = c
+        chair = c.chair
+        self.r = chair.wheel_radius_m
+        self.track = chair.track_m
+        self.counts_per_rev = chair.encoder_counts_per_rev
+        self.unwrap = EncoderUnwrapper()
+        J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
+        spd = c.speed_observer or SpeedObserverConfig(
+            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt)
+        self.speed = InstantaneousSpeedObserver(spd)
+        self.gyro_bias = GyroBiasEstimator(c.gyro_bias or GyroBiasConfig(dt=c.dt))
+        self.observer = OperationalStateObserver(c.observer or ObserverConfig(chair=chair, dt=c.dt))
+        sens = c.sensorless or SensorlessAssistConfig.for_chair(chair, dt=c.dt)
+        self.sensorless = SensorlessAssist(sens)
+        self.dob = DisturbanceObserver(**sens.observer_parameters())
+        self.situation = SituationClassifier(c.situation or SituationConfig(chair=chair, dt=c.dt))
+        self.feedforward = FeedforwardAssist(c.feedforward, c.dt)
+        self.tipover = TipOverProtection(c.tipover or TipOverConfig(
+            alpha_max=c.feedforward.alpha_max, phi0_rad=chair.phi0_rad))
+        self.attenuation = ForwardAttenuation(
+            c.attenuation or ForwardAttenuationConfig.from_chair(chair), c.dt)
+        if c.lateral_type == "position":
+            self.lateral = LateralPositionType(c.lateral_position or LateralPositionConfig.from_chair(chair), c.dt)
+        else:
+            self.lateral = LateralForceType(c.lateral_force or LateralForceConfig.from_chair(chair), c.dt)
+        self.onehand = OneHandPropulsion(c.onehand or OneHandConfig(dt=c.dt))
+        self.safety = SafetyMonitor(c.safety or SafetyConfig(dt_s=c.dt))
+        self.limiter = TorqueLimiter(c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
+        # gravity torque on both wheels per unit sin(slope): M_g of (5.16) for two wheels
+        self._gravity_nm = 2.0 * sens.M_gravity_nm
+
+    # -- state ---------------------------------------------------------------------------
+
+    def initial_state(self) -> CoreState:
+        return CoreState(
+            enc_l=self.unwrap.initial_state(), enc_r=self.unwrap.initial_state(),
+            speed_l=self.speed.initial_state(), speed_r=self.speed.initial_state(),
+            gyro_bias=self.gyro_bias.initial_state(),
+            observer=self.observer.initial_state(), observer_started=False,
+            dob_l=self.dob.initial_state(), dob_r=self.dob.initial_state(),
+            situation=self.situation.initial_state(),
+            feedforward=self.feedforward.initial_state(),
+            attenuation=self.attenuation.initial_state(),
+            lateral=self.lateral.initial_state(),
+            sensorless_l=self.sensorless.initial_state(), sensorless_r=self.sensorless.initial_state(),
+            onehand=self.onehand.initial_state(),
+            safety=self.safety.initial_state(),
+            limiter=self.limiter.initial_state(),
+            ticks_since_valid=(NEVER_SEEN,) * NODE_COUNT,
+            last_torque_l_nm=0.0, last_torque_r_nm=0.0, last_lateral_nm=0.0,
+            last_limited=False, mode=AssistMode.OFF,
+        )
+
+    def _reset_controllers(self, s: CoreState, omega_l: float, omega_r: float) -> CoreState:
+        """Controller states start afresh when the assist mode changes or assist resumes,
+        so that no filter carries a torque from a different situation (bumpless start)."""
+        return s._replace(
+            feedforward=self.feedforward.initial_state(),
+            attenuation=self.attenuation.initial_state(),
+            lateral=self.lateral.initial_state(),
+            sensorless_l=self.sensorless.initial_state(omega_l),
+            sensorless_r=self.sensorless.initial_state(omega_r),
+            onehand=self.onehand.initial_state(),
+        )
+
+    # -- one period ----------------------------------------------------------------------
+
+    def step(self, s: CoreState, t: TickInput) -> tuple[CoreState, TickOutput]:
+        valid = t.valid
+        mot_l, mot_r = valid[NodeId.MOTOR_L], valid[NodeId.MOTOR_R]
+        rims_ok = valid[NodeId.RIM_L] and valid[NodeId.RIM_R]
+        imu_ok = valid[NodeId.IMU]
+
+        # torque that acted over the period ending now: measured where fresh, else commanded
+        tq_l = t.motor_torque_l_nm if mot_l else s.last_torque_l_nm
+        tq_r = t.motor_torque_r_nm if mot_r else s.last_torque_r_nm
+        rim_l = t.rim_torque_l_nm if valid[NodeId.RIM_L] else 0.0
+        rim_r = t.rim_torque_r_nm if valid[NodeId.RIM_R] else 0.0
+
+        # 1. estimation ----------------------------------------------------------------
+        enc_l, enc_r = s.enc_l, s.enc_r
+        if mot_l:
+            enc_l, _ = self.unwrap.step(enc_l, t.encoder_count_l)
+        if mot_r:
+            enc_r, _ = self.unwrap.step(enc_r, t.encoder_count_r)
+        n_l, n_r = enc_l.unwrapped, enc_r.unwrapped
+        speed_l, w_enc_l = self.speed.step(s.speed_l, n_l, tq_l + rim_l, valid=mot_l)
+        speed_r, w_enc_r = self.speed.step(s.speed_r, n_r, tq_r + rim_r, valid=mot_r)
+        th_l = counts_to_rad(n_l, self.counts_per_rev)
+        th_r = counts_to_rad(n_r, self.counts_per_rev)
+        y_theta = 0.5 * (th_l + th_r)
+        enc_ok = mot_l and mot_r and enc_l.initialised and enc_r.initialised
+
+        # the observer has no bias state (3.9): take the standstill-measured bias off the gyro
+        bias_state, bias = self.gyro_bias.step(s.gyro_bias, n_l, n_r, t.pitch_rate_rad_s, imu_ok and enc_ok)
+        gyro = t.pitch_rate_rad_s - bias
+        obs = s.observer
+        started = s.observer_started
+        if not started and enc_ok:
+            # start at the first encoder reading, so θ̂ does not have to slew to it
+            obs = self.observer.initial_state(theta0=y_theta)
+            started = True
+        u_theta = self.observer.input_torque(tq_l, tq_r, rim_l, rim_r, rims_ok)
+        obs, est = self.observer.step(
+            obs, u_theta, y_theta, gyro, t.accel_x_m_s2,
+            valid_encoder=enc_ok, valid_gyro=imu_ok, valid_accel=imu_ok)
+        phi_dot = est.phi_dot_rad_s
+        om_l = w_enc_l - phi_dot
+        om_r = w_enc_r - phi_dot
+        dob_l, d_l = self.dob.step(s.dob_l, tq_l, om_l)
+        dob_r, d_r = self.dob.step(s.dob_r, tq_r, om_r)
+        sit_state, situation = self.situation.step(s.situation, est)
+        slope = sit_state.slope_rad
+        rider_est = d_l + d_r + self._gravity_nm * math.sin(slope)
+        heading = self.r * (th_r - th_l) / self.track
+
+        # 2. control -------------------------------------------------------------------
+        mode = t.request.assist_mode
+        if mode != s.mode:
+            s = self._reset_controllers(s, om_l, om_r)
+        tip = self.tipover.assist_ratio(est.phi_rad, phi_dot)
+        tip_factor = (tip.alpha / self.tipover.config.alpha_max) if self.config.tipover_enabled else 1.0
+
+        ff_state, att_state, lat_state = s.feedforward, s.attenuation, s.lateral
+        sl_l, sl_r, oh_state = s.sensorless_l, s.sensorless_r, s.onehand
+        ff_l = ff_r = sl_tl = sl_tr = oh_l = oh_r = at_l = at_r = la_l = la_r = 0.0
+        if mode == AssistMode.CONVENTIONAL or mode == AssistMode.ONE_HAND:
+            in_l, in_r = rim_l, rim_r
+            if mode == AssistMode.ONE_HAND:
+                oh_state, oh = self.onehand.step(s.onehand, rim_l, rim_r, est.theta_dot_rad_s)
+                in_l, in_r = oh.assist_input_l_nm, oh.assist_input_r_nm
+                oh_l, oh_r = oh.torque_l_nm * tip_factor, oh.torque_r_nm * tip_factor
+            ff_state, ff = self.feedforward.step(s.feedforward, in_l, in_r)
+            ff_l, ff_r = ff.torque_l_nm * tip_factor, ff.torque_r_nm * tip_factor
+            if self.config.attenuation_enabled:
+                known = rim_l + rim_r + ff_l + ff_r + oh_l + oh_r
+                att_state, att = self.attenuation.step(s.attenuation, known, est.theta_dot_rad_s)
+                at_l, at_r = att.torque_l_nm, att.torque_r_nm
+        elif mode == AssistMode.SENSORLESS:
+            sl_l, o_l = self.sensorless.step(s.sensorless_l, d_l, om_l, 0.0, slope)
+            sl_r, o_r = self.sensorless.step(s.sensorless_r, d_r, om_r, 0.0, slope)
+            sl_tl, sl_tr = o_l.torque_nm * tip_factor, o_r.torque_nm * tip_factor
+        if mode != AssistMode.OFF and self.config.lateral_type != "none":
+            rate_diff = om_r - om_l
+            if isinstance(self.lateral, LateralForceType):
+                applied = s.last_lateral_nm + (rim_r - rim_l)
+                lat_state, lat = self.lateral.step(s.lateral, rate_diff, applied)
+            else:
+                lat_state, lat = self.lateral.step(s.lateral, rim_r - rim_l, rate_diff, heading)
+            la_l, la_r = lat.torque_l_nm, lat.torque_r_nm
+
+        req_l = ff_l + sl_tl + oh_l + at_l + la_l
+        req_r = ff_r + sl_tr + oh_r + at_r + la_r
+
+        # 3. safety --------------------------------------------------------------------
+        stale = advance_staleness(s.ticks_since_valid, valid)
+        inputs = SafetyInputs.from_tick(
+            t, stale, speed_m_s=est.velocity_m_s, pitch_rad=est.phi_rad,
+            pitch_rate_rad_s=phi_dot, slope_rad=slope, rider_torque_est_nm=rider_est,
+            torque_limited=s.last_limited)
+        safety_state, decision = self.safety.update(s.safety, inputs, t.tick)
+
+        # 4. limits, last --------------------------------------------------------------
+        torque_mode = decision.motor_mode == MotorMode.TORQUE
+        scale = decision.assist_scale if torque_mode else 0.0
+        limiter, (out_l, out_r), limited = self.limiter.step(s.limiter, req_l, req_r, scale)
+        if not torque_mode:
+            # DAMPING, DISABLED and CLEAR_FAULT carry no torque; the limiter restarts at 0
+            out_l = out_r = 0.0
+            limiter = self.limiter.initial_state()
+
+        estimate = Estimate(
+            est.velocity_m_s, est.theta_dot_rad_s, om_l, om_r, est.phi_rad, phi_dot,
+            est.d_theta_nm, est.d_phi_nm, d_l, d_r, rider_est, heading, situation, slope)
+        contrib = Contributions(ff_l, ff_r, sl_tl, sl_tr, oh_l, oh_r, at_l, at_r, la_l, la_r,
+                                tip_factor, req_l, req_r)
+        # the lateral torque that will act: the limited output's right-minus-left part
+        lateral_applied = (out_r - out_l) if torque_mode else 0.0
+        new = CoreState(
+            enc_l, enc_r, speed_l, speed_r, bias_state, obs, started, dob_l, dob_r, sit_state,
+            ff_state, att_state, lat_state, sl_l, sl_r, oh_state, safety_state, limiter,
+            stale, out_l, out_r, lateral_applied, limited, mode)
+        if not torque_mode and decision.state != SafetyState.SAFE_STOP:
+            # no assist is acting: controller filters must not integrate a torque nobody applies
+            new = self._reset_controllers(new, om_l, om_r)
+        out = TickOutput(t.tick, out_l, out_r, decision.motor_mode, limited, estimate, contrib, decision)
+        return new, out
+
+
+@lru_cache(maxsize=8)
+def build_core(config: CoreConfig) -> Core:
+    """The Core for a config, built once (discretisation, Riccati) and cached."""
+    return Core(config)
+
+
+def step(state: CoreState, tick_input: TickInput, config: CoreConfig) -> tuple[CoreState, TickOutput]:
+    """One control period: the pure function of DESIGN.md section 3."""
+    return build_core(config).step(state, tick_input)

@@ -1,0 +1,1 @@
+"""Parameters: one declared schema for every tunable (schema, L0) and their files (store, L3)."""
