@@ -1,0 +1,72 @@
+"""`hfmcd run`: the daemon (on the configured bus) or, with --sim, against the simulated chair."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from hfmcd.bus import BusConfig
+from hfmcd.types import AssistMode
+
+DEFAULT_CONFIG = "/etc/hfmcd/hfmcd.yaml"
+DEFAULT_SOCKET = "/run/hfmcd/control.sock"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the daemon (or, with --sim, the simulated chair)",
+                       description="Run the control loop. With --sim [SCENARIO] the daemon drives the "
+                                   "simulated chair on an in-process virtual bus, as fast as the CPU allows.")
+    p.add_argument("--config", metavar="FILE", help=f"YAML parameter file (default {DEFAULT_CONFIG} if it exists)")
+    p.add_argument("--interface", default=None, help="python-can interface (default socketcan)")
+    p.add_argument("--channel", default=None, help="CAN channel (default can0)")
+    p.add_argument("--record-dir", metavar="DIR", help="write MCAP records here (default: records/ with --sim, "
+                   "$LOGS_DIRECTORY under systemd, else off)")
+    p.add_argument("--no-record", action="store_true", help="do not record")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    p.add_argument("--socket", metavar="PATH", help=f"control socket (default $HFMCD_SOCKET or {DEFAULT_SOCKET})")
+    p.add_argument("--sim", nargs="?", const="tour", metavar="SCENARIO",
+                   help="run against the simulated chair (default scenario: tour)")
+    p.add_argument("--mode", choices=[m.name.lower() for m in AssistMode],
+                   help="assist mode at start (default: assist.default_mode; with --sim conventional, "
+                        "one_hand for the one-hand scenario)")
+    p.add_argument("--seed", type=int, help="seed of the simulated chair's noise")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every safety transition")
+    p.set_defaults(func=main)
+
+
+def load_params(path: str | None):
+    from hfmcd.params.tunables import TUNABLES
+
+    if path is None and os.path.exists(DEFAULT_CONFIG):
+        path = DEFAULT_CONFIG
+    if path is None:
+        return TUNABLES.defaults()
+    try:
+        from hfmcd.params.store import load_config
+    except ImportError:  # pragma: no cover - store lands with the operations issue
+        from hfmcd.errors import ConfigError
+        raise ConfigError("--config needs hfmcd.params.store, which is not installed") from None
+    return load_config(path, TUNABLES)
+
+
+def main(args: argparse.Namespace) -> int:
+    from hfmcd.runtime.daemon import DaemonOptions, run_daemon
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    params = load_params(args.config)
+    bus = BusConfig(interface=args.interface or "socketcan", channel=args.channel or "can0",
+                    bitrate=params["bus.bitrate"])
+    record_dir = None if args.no_record else (args.record_dir or os.environ.get("LOGS_DIRECTORY")
+                                               or ("records" if args.sim else None))
+    opt = DaemonOptions(
+        params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
+        sim_scenario=args.sim, seed=args.seed,
+        mode=AssistMode[args.mode.upper()] if args.mode else None,
+        socket_path=args.socket or os.environ.get("HFMCD_SOCKET") or DEFAULT_SOCKET,
+    )
+    summary = run_daemon(opt)
+    print(summary.text(), file=sys.stdout)
+    return 0

@@ -1,0 +1,228 @@
+"""The fixed-rate control loop: read → update → write once per period (ros2_control style).
+
+Each period k, at its absolute deadline t_k = t_0 + k·T on the loop's clock:
+
+1. **read** — drain the port (bounded by the receive budget, so a babbling node cannot
+   build a backlog) and fold every frame into the TickBuilder: the answers to SYNC k−1;
+2. **update** — ``core.step`` (pure; the only place torque is decided);
+3. **write** — the two motor torque commands, the daemon status (10 Hz), then SYNC k,
+   which the sensor nodes answer during this period;
+4. **record** — the tick's records go to the recorder in one non-blocking batch;
+5. sleep to t_{k+1}. The lateness of each wake-up and the compute time feed LoopTiming,
+   whose consecutive-overrun count is an input of the safety state machine.
+
+A ``between`` hook runs after the write phase: with the simulated clock it is where the
+simulated chair (nodes and plant) takes its turn, so the whole closed loop runs in one
+thread, deterministically and as fast as the CPU allows.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
+
+from hfmcd.core import Core, CoreState, TickOutput
+from hfmcd.protocol import Codec, DaemonStatus, Side, Sync, TorqueCommand
+from hfmcd.record import channels as ch
+from hfmcd.record.codec import tick_input_to_dict
+from hfmcd.runtime.clock import Clock
+from hfmcd.runtime.tickbuilder import TickBuilder
+from hfmcd.runtime.timing import LoopTiming
+from hfmcd.types import MotorMode, OperatorRequest, SafetyState, TickInput
+
+log = logging.getLogger("hfmcd.loop")
+
+STATUS_EVERY_S = 0.1     # DaemonStatus at 10 Hz
+LOOP_RECORD_EVERY_S = 1.0
+
+
+class Port(Protocol):
+    def drain(self, max_frames: int, timeout_s: float = 0.0) -> list[Any]: ...
+
+    def send(self, frame: Any) -> bool: ...
+
+    @property
+    def bus_state(self) -> Any: ...
+
+
+class RecordSink(Protocol):
+    def write_batch(self, records: list[tuple[str, int, Any]]) -> bool: ...
+
+
+class NullRecorder:
+    """Recording off."""
+
+    def write_batch(self, records: list[tuple[str, int, Any]]) -> bool:
+        return True
+
+
+@dataclass
+class LoopCounters:
+    ticks: int = 0
+    tx_failures: int = 0
+    safety_transitions: int = 0
+
+
+def command_record(out: TickOutput) -> dict[str, Any]:
+    c = out.contributions
+    return {"tick": out.tick, "torque_l_nm": out.torque_l_nm, "torque_r_nm": out.torque_r_nm,
+            "motor_mode": out.motor_mode.name, "limited": out.limited, **c._asdict()}
+
+
+def state_record(out: TickOutput) -> dict[str, Any]:
+    e = out.estimate._asdict()
+    e["situation"] = out.estimate.situation.name
+    e["tick"] = out.tick
+    return e
+
+
+def safety_record(out: TickOutput) -> dict[str, Any]:
+    d = out.safety
+    return {"tick": out.tick, "state": d.state.name, "reason": d.reason,
+            "fault_code": int(d.fault_code), "assist_scale": d.assist_scale,
+            "motor_mode": d.motor_mode.name, "transition": d.transition,
+            "faults": [{"code": f.code.name, "action": f.action.name, "reason": f.reason,
+                        "latched": f.latched} for f in d.active_faults]}
+
+
+class ControlLoop:
+    """One daemon's loop. ``run_ticks`` / ``run_until`` drive it; nothing here owns threads."""
+
+    def __init__(self, *, core: Core, codec: Codec, port: Port, clock: Clock, period_ns: int,
+                 recorder: RecordSink | None = None, health_timeout_ns: int = 350_000_000,
+                 rx_budget: int = 200, overrun_fraction: float = 0.5,
+                 between: Callable[[int], None] | None = None,
+                 record_can: bool = True) -> None:
+        self.core = core
+        self.codec = codec
+        self.port = port
+        self.clock = clock
+        self.period_ns = period_ns
+        self.recorder = recorder or NullRecorder()
+        self.builder = TickBuilder(codec, health_timeout_ns)
+        self.timing = LoopTiming(period_ns, overrun_fraction)
+        self.rx_budget = rx_budget
+        self.between = between
+        self.record_can = record_can
+        self.state: CoreState = core.initial_state()
+        self.request = OperatorRequest()
+        self.last_output: TickOutput | None = None
+        self.last_input: TickInput | None = None
+        self.counters = LoopCounters()
+        self.tick = 0
+        self.cycle = 0               # SYNC cycle counter (8 bit)
+        self._status_every = max(1, round(STATUS_EVERY_S * 1e9 / period_ns))
+        self._loop_every = max(1, round(LOOP_RECORD_EVERY_S * 1e9 / period_ns))
+        self._t0: int | None = None
+        self.stall_ns = 0            # tests: compute time to add to the next tick (CPU starvation)
+        self.on_tick: Callable[[ControlLoop], None] | None = None   # control socket, notifier
+
+    # -- one period ------------------------------------------------------------------------
+
+    def _send(self, sample: Any, records: list[tuple[str, int, Any]], t_ns: int) -> None:
+        frame = self.codec.encode(sample)
+        if not self.port.send(frame):
+            self.counters.tx_failures += 1
+        if self.record_can:
+            records.append((ch.CAN_TX, t_ns, (frame.arbitration_id, bytes(frame.data))))
+
+    def step(self) -> TickOutput:
+        """Run one period now (the caller sleeps to the deadline)."""
+        clock = self.clock
+        start = clock.now_ns()
+        if self._t0 is None:
+            self._t0 = start
+        deadline = self._t0 + self.tick * self.period_ns
+        lateness = start - deadline
+        records: list[tuple[str, int, Any]] = []
+        # read
+        expected = (self.cycle - 1) & 0xFF
+        for f in self.port.drain(self.rx_budget):
+            if f.is_error:
+                continue
+            status = self.builder.add(f.t_ns, f.arbitration_id, f.data, expected)
+            if self.record_can:
+                records.append((ch.CAN_RX, f.t_ns, (f.arbitration_id, bytes(f.data), status)))
+        ti = self.builder.build(self.tick, start, self.port.bus_state,
+                                self.timing.consecutive_overruns, self.request)
+        # update
+        self.state, out = self.core.step(self.state, ti)
+        # write
+        mode = out.motor_mode
+        self._send(TorqueCommand(Side.L, out.torque_l_nm, mode), records, start)
+        self._send(TorqueCommand(Side.R, out.torque_r_nm, mode), records, start)
+        if self.tick % self._status_every == 0:
+            self._send(DaemonStatus(out.safety.state, int(out.safety.fault_code) & 0xFF,
+                                    ti.request.assist_mode), records, start)
+        self._send(Sync(self.cycle), records, start)
+        self.cycle = (self.cycle + 1) & 0xFF
+        # record
+        records.append((ch.TICK, start, ti))
+        records.append((ch.COMMAND, start, command_record(out)))
+        records.append((ch.STATE, start, state_record(out)))
+        if out.safety.transition or self.tick == 0:
+            records.append((ch.SAFETY, start, safety_record(out)))
+            self.counters.safety_transitions += out.safety.transition
+            log.info("safety %s: %s", out.safety.state.name, out.safety.reason)
+        if self.tick % self._loop_every == 0:
+            records.append((ch.LOOP, start, asdict(self.timing.snapshot())))
+        self.recorder.write_batch(records)
+        # reset and stop requests are edges: consumed once seen by the core
+        if self.request.reset:
+            self.request = OperatorRequest(self.request.assist_mode, False, self.request.stop)
+        if self.on_tick is not None:
+            self.on_tick(self)
+        if self.stall_ns:
+            clock_advance = getattr(clock, "advance", None)
+            if clock_advance is not None:
+                clock_advance(self.stall_ns)
+            self.stall_ns = 0
+        compute = clock.now_ns() - start
+        self.timing.record(lateness, compute)
+        self.last_input, self.last_output = ti, out
+        self.tick += 1
+        self.counters.ticks += 1
+        if self.between is not None:
+            self.between(self.tick)
+        return out
+
+    def sleep_to_next(self) -> None:
+        assert self._t0 is not None
+        next_deadline = self._t0 + self.tick * self.period_ns
+        now = self.clock.now_ns()
+        if now > next_deadline + self.period_ns:
+            # more than a whole period behind: skip the missed deadlines instead of bursting
+            missed = (now - next_deadline) // self.period_ns
+            self._t0 += missed * self.period_ns
+            next_deadline += missed * self.period_ns
+        self.clock.sleep_until(next_deadline)
+
+    def run_ticks(self, n: int, should_stop: Callable[[], bool] | None = None) -> None:
+        for _ in range(n):
+            if should_stop is not None and should_stop():
+                return
+            self.step()
+            self.sleep_to_next()
+
+    # -- operator --------------------------------------------------------------------------
+
+    def set_mode(self, mode: Any) -> None:
+        self.request = OperatorRequest(mode, self.request.reset, self.request.stop)
+
+    def request_reset(self) -> None:
+        self.request = OperatorRequest(self.request.assist_mode, True, self.request.stop)
+
+    def request_stop(self, stop: bool = True) -> None:
+        self.request = OperatorRequest(self.request.assist_mode, self.request.reset, stop)
+
+    @property
+    def safety_state(self) -> SafetyState:
+        return self.last_output.safety.state if self.last_output else SafetyState.STANDBY
+
+    @property
+    def motors_idle(self) -> bool:
+        out = self.last_output
+        return out is None or (out.motor_mode != MotorMode.TORQUE or
+                               (out.torque_l_nm == 0.0 and out.torque_r_nm == 0.0))

@@ -1,0 +1,79 @@
+"""The simulated chair as CAN nodes on a bus: the plant behind the DBC.
+
+:class:`PlantSource` adapts :class:`~hfmcd.sim.simulation.ChairSimulation` to the nodes'
+:class:`~hfmcd.sim.sources.PhysicalSource`; :class:`SimulatedChair` owns the plant, the
+five nodes and their port. ``advance()`` is one control period of the chair: the nodes
+handle what the daemon sent (torque commands, then SYNC, answered from the plant's state
+at the SYNC), then the plant integrates one period under the torques the motors now apply.
+On a simulated clock the daemon's loop calls it as its ``between`` hook, so the closed loop
+runs in one thread; ``hfmcd sim`` runs the same chair in real time as its own process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from hfmcd.bus import BusConfig, CanPort, open_bus
+from hfmcd.sim.nodes import NodeRunner, SimulatedChairNodes
+from hfmcd.sim.scenarios import Scenario
+from hfmcd.sim.simulation import ChairSimulation
+from hfmcd.sim.sources import SensorValues
+
+
+class PlantSource:
+    """PhysicalSource over a ChairSimulation: samples its readings, collects motor torques."""
+
+    def __init__(self, sim: ChairSimulation) -> None:
+        self.sim = sim
+        self.torque_nm = [0.0, 0.0]
+        self.fault_bits = [0, 0]
+        self._cached_tick = -1
+        self._values = SensorValues()
+
+    def sample(self, t_ns: int) -> SensorValues:
+        if self._cached_tick != self.sim.tick:
+            r = self.sim.readings
+            st = self.sim.state
+            self._values = SensorValues(
+                encoder_count_l=r.encoder_count_l, encoder_count_r=r.encoder_count_r,
+                motor_torque_l_nm=r.motor_torque_l_nm, motor_torque_r_nm=r.motor_torque_r_nm,
+                rim_torque_l_nm=r.rim_torque_l_nm, rim_torque_r_nm=r.rim_torque_r_nm,
+                pitch_rate_rad_s=r.pitch_rate_rad_s, yaw_rate_rad_s=r.yaw_rate_rad_s,
+                accel_x_m_s2=r.accel_x_m_s2, accel_z_m_s2=r.accel_z_m_s2,
+                supply_voltage_v=r.supply_voltage_v,
+                motor_temp_l_c=r.motor_temp_l_c, motor_temp_r_c=r.motor_temp_r_c,
+                wheel_rate_l_rad_s=st.theta_dot_l_rad_s, wheel_rate_r_rad_s=st.theta_dot_r_rad_s,
+                motor_fault_bits_l=self.fault_bits[0], motor_fault_bits_r=self.fault_bits[1],
+            )
+            self._cached_tick = self.sim.tick
+        return self._values
+
+    def apply_torque(self, side: int, torque_nm: float) -> None:
+        self.torque_nm[side] = torque_nm
+
+    def advance(self) -> None:
+        self.sim.step(self.torque_nm[0], self.torque_nm[1])
+
+
+class SimulatedChair:
+    """Plant + nodes + their CAN port (any python-can interface)."""
+
+    def __init__(self, scenario: Scenario, bus: BusConfig, *, clock_ns: Callable[[], int],
+                 dt: float, seed: int | None = None, watchdog_s: float = 0.1) -> None:
+        self.sim = ChairSimulation(scenario, seed=seed, dt=dt)
+        self.source = PlantSource(self.sim)
+        self.nodes = SimulatedChairNodes.create(self.source, seed=0 if seed is None else seed,
+                                                watchdog_s=watchdog_s)
+        self.port: CanPort = open_bus(bus, accept_ids=self.nodes.rx_ids, clock_ns=clock_ns)
+        self.runner = NodeRunner(self.port, self.nodes, clock_ns=clock_ns)
+
+    def advance(self, _tick: int = 0) -> None:
+        self.runner.step()
+        self.source.advance()
+
+    @property
+    def done(self) -> bool:
+        return self.sim.done
+
+    def close(self) -> None:
+        self.port.close()
