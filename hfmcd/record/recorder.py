@@ -1,0 +1,361 @@
+"""The recorder as the loop sees it: hand records to the writer process without waiting.
+
+Why another process (DESIGN.md section 7): building an MCAP chunk holds the GIL for
+milliseconds (1.4-4.5 ms for a 64 KiB chunk), and any thread of the loop's process doing
+real work costs the loop up to a GIL switch interval (5 ms). So the loop's process only
+pickles plain values and writes them to a pipe; JSON, MCAP, compression and file I/O run
+in :mod:`hfmcd.record.writer`, a fresh interpreter started with :mod:`subprocess` (not
+``fork``: the daemon has threads; and not :class:`multiprocessing.Queue`, whose feeder
+thread would pickle and write *inside* the loop's process, the very contention avoided).
+
+The pipe is the bounded queue: its write end is non-blocking, so a full pipe (a writer
+that fell behind) makes :meth:`Recorder.write` return False at once and count a drop.
+One ``os.write`` of a frame up to PIPE_BUF (4 KiB) is all or nothing; a larger frame may
+go in part, and its rest is sent before anything else, so the stream never loses step.
+Status flows back through shared memory (:class:`~hfmcd.record.transport.StatusBlock`).
+
+Nothing in ``write*`` raises: a message that cannot be pickled, an unknown channel, a dead
+writer are counted and reported in :meth:`Recorder.stats`.
+
+One thread writes: ``write``, ``write_batch`` and ``update_metadata`` are called from the
+loop's thread only (a lock would let another thread, waiting for the GIL, hold up the
+loop for a switch interval). Other threads hand their records to the loop; ``stats``
+may be called from any thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import fcntl
+import os
+import pickle
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import hfmcd
+from hfmcd.errors import RecordError
+from hfmcd.record.channels import TOPICS
+from hfmcd.record.codec import TICK_INPUT_CODEC
+from hfmcd.record.config import RecorderConfig
+from hfmcd.record.metadata import check_metadata
+from hfmcd.record.transport import (
+    FRAME_HEADER,
+    KIND_CONFIG,
+    KIND_METADATA,
+    KIND_RECORDS,
+    StatusBlock,
+    encode_frame,
+    write_all_blocking,
+)
+from hfmcd.types import TickInput
+
+_tick_to_tuple = TICK_INPUT_CODEC.to_tuple
+_pack_header = FRAME_HEADER.pack
+_dumps = pickle.dumps
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    """What the recorder did so far (a snapshot; counts are since start).
+
+    written: messages in files. dropped: messages lost (queue full, writer down or faulted),
+    by channel in dropped_by_channel. rejected: messages refused as malformed (unknown
+    channel, unpicklable, no JSON form), last_error says why. bytes/files/current_path: the
+    files written. fault: the current fault (None when writing), last_fault and
+    fault_count its history. running: the writer process is alive.
+    """
+
+    written: int = 0
+    dropped: int = 0
+    dropped_by_channel: dict[str, int] = field(default_factory=dict)
+    rejected: int = 0
+    last_error: str | None = None
+    bytes: int = 0
+    files: int = 0
+    current_path: str | None = None
+    fault: str | None = None
+    last_fault: str | None = None
+    fault_count: int = 0
+    queue_capacity_bytes: int = 0
+    running: bool = False
+
+
+def _set_pipe_size(fd: int, wanted: int) -> int:
+    """Grow the pipe to `wanted` bytes, or as far as allowed; returns the size it has."""
+    try:
+        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, wanted)
+    except OSError:
+        try:
+            limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
+            fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, min(wanted, limit))
+        except (OSError, ValueError):
+            pass
+    return fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ)
+
+
+def _deprioritise(pid: int) -> None:
+    """Make the writer SCHED_IDLE at once: it inherits the caller's policy (say the loop's
+    SCHED_FIFO), and its start-up (imports, some 100 ms) must not run at that priority.
+    The writer sets it again itself; a refusal here is harmless."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+
+
+class Recorder:
+    """Records to MCAP from the loop without ever blocking it. Create with :meth:`start`."""
+
+    def __init__(self, proc: subprocess.Popen[bytes], fd: int, status: StatusBlock, capacity: int) -> None:
+        self._proc = proc
+        self._fd = fd
+        self._status = status
+        self._capacity = capacity
+        self._pending: memoryview | None = None
+        self._offered = 0
+        self._dropped = 0
+        self._dropped_by_channel: collections.Counter[str] = collections.Counter()
+        self._rejected = 0
+        self._last_error: str | None = None
+        self._fault: str | None = None
+        self._down = False
+        self._closed = False
+        self._final: RecorderStats | None = None
+        self._child: dict[str, Any] = {}
+
+    # ---------------------------------------------------------------- lifecycle
+
+    @classmethod
+    def start(
+        cls,
+        config: RecorderConfig,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        *,
+        start_timeout_s: float = 30.0,
+    ) -> Recorder:
+        """Start the writer process and wait until it has opened its first file (or
+        reported a fault: a record fault never stops the daemon from starting).
+
+        Raises ParameterError for bad metadata and RecordError if the writer process
+        cannot be started at all.
+        """
+        meta = check_metadata(metadata or {})
+        status = StatusBlock.create()
+        read_fd, write_fd = os.pipe()
+        capacity = _set_pipe_size(write_fd, config.queue_capacity_bytes)
+        env = dict(os.environ)
+        package_root = str(Path(hfmcd.__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "hfmcd.record.writer", "--status-fd", str(status.fd)],
+                stdin=read_fd,
+                stdout=subprocess.DEVNULL,
+                pass_fds=(status.fd,),
+                start_new_session=True,
+                env=env,
+            )
+        except OSError as exc:
+            os.close(write_fd)
+            status.close()
+            raise RecordError(f"cannot start the record writer ({sys.executable}): {exc}") from exc
+        finally:
+            os.close(read_fd)
+        _deprioritise(proc.pid)
+        self = cls(proc, write_fd, status, capacity)
+        try:
+            write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": meta}))
+        except OSError as exc:
+            self.close(timeout_s=1.0)
+            raise RecordError(f"record writer did not take its configuration: {exc}") from exc
+        os.set_blocking(write_fd, False)
+        deadline = time.monotonic() + start_timeout_s
+        while True:
+            child = status.read() or {}
+            if child.get("state") in ("running", "closed"):
+                break
+            code = proc.poll()
+            if code is not None or child.get("state") == "failed":
+                self.close(timeout_s=1.0)
+                raise RecordError(f"record writer exited at start (status {code}): {child.get('fault', 'see its stderr')}")
+            if time.monotonic() > deadline:
+                self.close(timeout_s=1.0)
+                raise RecordError(f"record writer did not start within {start_timeout_s} s")
+            time.sleep(0.01)
+        return self
+
+    def close(self, timeout_s: float = 5.0) -> RecorderStats:
+        """Flush, let the writer finish the file (last chunk, summary, footer), join it.
+
+        Waits at most `timeout_s` before terminating the writer (which then still
+        finishes its file within two seconds). Returns the final stats. Idempotent.
+        """
+        if self._final is not None:
+            return self._final
+        self._closed = True
+        if self._pending is not None and not self._down:
+            try:
+                write_all_blocking(self._fd, bytes(self._pending))
+            except OSError:
+                pass
+            self._pending = None
+        os.close(self._fd)
+        try:
+            self._proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        self._final = self.stats()
+        self._status.close()
+        return self._final
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def pid(self) -> int:
+        """Process id of the writer."""
+        return self._proc.pid
+
+    # ---------------------------------------------------------------- hot path
+
+    def write(self, channel: str, t_ns: int, message: Any) -> bool:
+        """Queue one message (a dict, NamedTuple, dataclass, JSON bytes, or a TickInput on
+        `/tick`) for `channel` at `t_ns` (monotonic ns). Never blocks, never raises.
+
+        Returns True if queued; False if dropped (queue full, writer down: counted) or
+        rejected (unknown channel, unpicklable message: counted, see stats().last_error).
+        """
+        if channel not in TOPICS:
+            self._reject(f"unknown channel {channel!r}", ((channel, t_ns, message),))
+            return False
+        if type(message) is TickInput:
+            message = _tick_to_tuple(message)
+        return self._send_records(((channel, t_ns, message),))
+
+    def write_batch(self, records: Sequence[tuple[str, int, Any]]) -> bool:
+        """Queue several ``(channel, t_ns, message)`` at once (one system call): all are
+        queued or all dropped. The cheapest way to record a tick. Never blocks, never raises;
+        a malformed entry is rejected alone."""
+        out = []
+        for record in records:
+            try:
+                channel, t_ns, message = record
+            except (TypeError, ValueError):
+                self._reject(f"a batch entry must be (channel, t_ns, message), not {record!r:.80}", ((None, 0, None),))
+                continue
+            if channel not in TOPICS:
+                self._reject(f"unknown channel {channel!r}", (record,))
+                continue
+            if type(message) is TickInput:
+                record = (channel, t_ns, _tick_to_tuple(message))
+            out.append(record)
+        if not out:
+            return False
+        return self._send_records(tuple(out))
+
+    def update_metadata(self, name: str, data: Mapping[str, str]) -> bool:
+        """Replace one metadata record (e.g. "params" after a change) for the current and
+        every later file. Never blocks; returns False if the queue was full (not retried)."""
+        try:
+            entry = check_metadata({name: data})
+        except ValueError as exc:
+            self._reject(str(exc), ())
+            return False
+        frame = encode_frame(KIND_METADATA, self._offered, (name, entry[name]))
+        return self._send(frame)
+
+    def _send_records(self, records: tuple[tuple[str, int, Any], ...]) -> bool:
+        offered = self._offered
+        self._offered = offered + len(records)
+        if self._down:
+            self._drop(records)
+            return False
+        try:
+            payload = _dumps((KIND_RECORDS, offered, records), 5)
+        except Exception as exc:  # never raise into the loop
+            self._reject(f"cannot pickle a record: {type(exc).__name__}: {exc}", records)
+            return False
+        if self._send(_pack_header(len(payload)) + payload):
+            return True
+        self._drop(records)
+        return False
+
+    def _send(self, frame: bytes) -> bool:
+        if self._down or self._closed:
+            return False
+        try:
+            if self._pending is not None:
+                n = os.write(self._fd, self._pending)
+                if n < len(self._pending):
+                    self._pending = self._pending[n:]
+                    return False
+                self._pending = None
+            n = os.write(self._fd, frame)
+        except BlockingIOError:
+            return False
+        except OSError as exc:  # EPIPE: the writer process is gone
+            self._lost(f"record writer process is gone: {exc.strerror or exc}")
+            return False
+        if n < len(frame):
+            self._pending = memoryview(frame)[n:]
+        return True
+
+    def _drop(self, records: Sequence[tuple[str, int, Any]]) -> None:
+        self._dropped += len(records)
+        counter = self._dropped_by_channel
+        for record in records:
+            counter[record[0]] += 1
+
+    def _reject(self, message: str, records: Sequence[tuple[str, int, Any]]) -> None:
+        self._rejected += max(1, len(records))
+        self._last_error = message[:500]
+
+    def _lost(self, message: str) -> None:
+        self._down = True
+        code = self._proc.poll()
+        self._fault = message if code is None else f"{message} (exit status {code})"
+
+    # ---------------------------------------------------------------- status
+
+    def stats(self) -> RecorderStats:
+        """A snapshot of the counters, merged from this process and the writer's status."""
+        if self._final is not None:
+            return self._final
+        child = self._status.read()
+        if child is not None:
+            self._child = child
+        child = self._child
+        running = self._proc.poll() is None
+        if not running and not self._closed and not self._down:
+            self._lost(f"record writer process exited (status {self._proc.returncode})")
+        by_channel = collections.Counter(self._dropped_by_channel)
+        by_channel.update(child.get("dropped_by_channel", {}))
+        last_error = self._last_error or child.get("last_error")
+        return RecorderStats(
+            written=child.get("written", 0),
+            dropped=self._dropped + child.get("dropped_in_writer", 0),
+            dropped_by_channel=dict(by_channel),
+            rejected=self._rejected + child.get("rejected", 0),
+            last_error=last_error,
+            bytes=child.get("bytes", 0),
+            files=child.get("files", 0),
+            current_path=child.get("current_path"),
+            fault=self._fault or child.get("fault"),
+            last_fault=self._fault or child.get("last_fault"),
+            fault_count=child.get("fault_count", 0) + (1 if self._fault else 0),
+            queue_capacity_bytes=self._capacity,
+            running=running,
+        )
