@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -210,27 +212,45 @@ class Core:
         self.counts_per_rev = chair.encoder_counts_per_rev
         self.unwrap = EncoderUnwrapper()
         J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
+        # appendix B's observer poles, slowed at low loop rates so that |p|·dt stays
+        # within the discretisation bound (0.45 < 0.5, see hfmcd.control.discrete)
+        slow = min(1.0, 0.45 / (40.0 * c.dt))
         spd = c.speed_observer or SpeedObserverConfig(
-            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt)
-        self.speed = InstantaneousSpeedObserver(spd)
-        self.gyro_bias = GyroBiasEstimator(c.gyro_bias or GyroBiasConfig(dt=c.dt))
-        self.observer = OperationalStateObserver(c.observer or ObserverConfig(chair=chair, dt=c.dt))
-        sens = c.sensorless or SensorlessAssistConfig.for_chair(chair, dt=c.dt)
-        self.sensorless = SensorlessAssist(sens)
-        self.dob = DisturbanceObserver(**sens.observer_parameters())
-        self.situation = SituationClassifier(c.situation or SituationConfig(chair=chair, dt=c.dt))
-        self.feedforward = FeedforwardAssist(c.feedforward, c.dt)
-        self.tipover = TipOverProtection(c.tipover or TipOverConfig(
-            alpha_max=c.feedforward.alpha_max, phi0_rad=chair.phi0_rad))
-        self.attenuation = ForwardAttenuation(
-            c.attenuation or ForwardAttenuationConfig.from_chair(chair), c.dt)
+            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt,
+            poles_rad_s=(-20.0 * slow, -30.0 * slow, -40.0 * slow))
+        with _block("speed observer (appendix B)"):
+            self.speed = InstantaneousSpeedObserver(spd)
+        with _block("gyro bias estimator"):
+            self.gyro_bias = GyroBiasEstimator(c.gyro_bias or GyroBiasConfig(dt=c.dt))
+        with _block("operational state observer (ch. 3)"):
+            self.observer = OperationalStateObserver(c.observer or ObserverConfig(chair=chair, dt=c.dt))
+        with _block("sensorless assist (ch. 5)"):
+            sens = c.sensorless or SensorlessAssistConfig.for_chair(chair, dt=c.dt)
+            self.sensorless = SensorlessAssist(sens)
+        with _block("reaction torque observer (fig. 5.7)"):
+            self.dob = DisturbanceObserver(**sens.observer_parameters())
+        with _block("situation classifier (§3.4.4)"):
+            self.situation = SituationClassifier(c.situation or SituationConfig(chair=chair, dt=c.dt))
+        with _block("feedforward assist (4.2)-(4.4)"):
+            self.feedforward = FeedforwardAssist(c.feedforward, c.dt)
+        with _block("tip-over protection (4.7)"):
+            self.tipover = TipOverProtection(c.tipover or TipOverConfig(
+                alpha_max=c.feedforward.alpha_max, phi0_rad=chair.phi0_rad))
+        with _block("forward attenuation (fig. 4.5)"):
+            self.attenuation = ForwardAttenuation(
+                c.attenuation or ForwardAttenuationConfig.from_chair(chair), c.dt)
         if c.lateral_type == "position":
-            self.lateral = LateralPositionType(c.lateral_position or LateralPositionConfig.from_chair(chair), c.dt)
+            with _block("lateral rejection (4.9)-(4.13)"):
+                self.lateral = LateralPositionType(c.lateral_position or LateralPositionConfig.from_chair(chair), c.dt)
         else:
-            self.lateral = LateralForceType(c.lateral_force or LateralForceConfig.from_chair(chair), c.dt)
-        self.onehand = OneHandPropulsion(c.onehand or OneHandConfig(dt=c.dt))
-        self.safety = SafetyMonitor(c.safety or SafetyConfig(dt_s=c.dt))
-        self.limiter = TorqueLimiter(c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
+            with _block("lateral rejection (4.9)-(4.13)"):
+                self.lateral = LateralForceType(c.lateral_force or LateralForceConfig.from_chair(chair), c.dt)
+        with _block("one-hand propulsion (ch. 6)"):
+            self.onehand = OneHandPropulsion(c.onehand or OneHandConfig(dt=c.dt))
+        with _block("safety monitor"):
+            self.safety = SafetyMonitor(c.safety or SafetyConfig(dt_s=c.dt))
+        with _block("torque limiter"):
+            self.limiter = TorqueLimiter(c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
         # gravity torque on both wheels per unit sin(slope): M_g of (5.16) for two wheels
         self._gravity_nm = 2.0 * sens.M_gravity_nm
 
@@ -390,6 +410,15 @@ class Core:
             new = self._reset_controllers(new, om_l, om_r)
         out = TickOutput(t.tick, out_l, out_r, decision.motor_mode, limited, estimate, contrib, decision)
         return new, out
+
+
+@contextmanager
+def _block(label: str) -> Iterator[None]:
+    """Say which block refused a parameter: the same name (dt, J_n …) occurs in several."""
+    try:
+        yield
+    except ParameterError as exc:
+        raise ParameterError(exc.name, exc.value, f"{exc.allowed} (in the {label})") from None
 
 
 @lru_cache(maxsize=8)

@@ -12,7 +12,6 @@ in, the nodes take constant values (``--source constant``) or a CSV trace (``--t
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import itertools
 import sys
 from collections import Counter
@@ -50,20 +49,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the nodes' noise generators")
     p.add_argument("--demo", action="store_true",
                    help="in-process virtual bus with a SYNC master; print a traffic summary")
-    p.add_argument("--rate", type=float, default=100.0, help="demo SYNC rate, Hz (default 100)")
+    p.add_argument("--rate", type=float, default=None,
+                   help="demo: SYNC rate (default 100 Hz); --scenario: the daemon's loop rate, one plant "
+                        "period per SYNC (default 500 Hz)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     if args.scenario:
-        if importlib.util.find_spec("hfmcd.sim.scenarios") is None:
-            print("hfmcd sim: plant not available yet (hfmcd.sim.scenarios is missing)", file=sys.stderr)
-        else:
-            print("hfmcd sim: the plant is not wired into `hfmcd sim` yet (issue 4)", file=sys.stderr)
-        return EXIT_FAILURE
+        return run_scenario(args)
     source = make_source(args.source, args.trace)
     if args.demo:
-        result = run_demo(duration_s=args.duration or 3.0, rate_hz=args.rate, faults=args.fault,
+        result = run_demo(duration_s=args.duration or 3.0, rate_hz=args.rate or 100.0, faults=args.fault,
                           watchdog_s=args.watchdog, source=source, seed=args.seed,
                           bitrate=args.bitrate)
         result.print(sys.stdout)
@@ -211,3 +208,36 @@ def run_demo(*, duration_s: float = 3.0, rate_hz: float = 100.0, faults: Sequenc
             clock[0] = t + period_ns // 2
             runner.step()
     return result
+
+
+def run_scenario(args: argparse.Namespace) -> int:
+    """The plant behind the nodes, in real time on a bus, as its own process: each SYNC the
+    daemon sends moves the chair one period (1/--rate) on."""
+    import signal
+    import time
+
+    from hfmcd.runtime.simworld import SimulatedChair
+    from hfmcd.sim.scenarios import scenario as get_scenario
+
+    scen = get_scenario(args.scenario)
+    rate = args.rate or 500.0
+    config = BusConfig(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
+    chair = SimulatedChair(scen, config, clock_ns=time.monotonic_ns, dt=1.0 / rate, seed=args.seed,
+                           watchdog_s=args.watchdog)
+    apply_faults(chair.nodes, args.fault, config.bitrate)
+    stopped: list[int] = []
+    old = {sig: signal.signal(sig, lambda n, _f: stopped.append(n)) for sig in (signal.SIGTERM, signal.SIGINT)}
+    print(f"hfmcd sim: scenario {scen.name} ({scen.duration_s:g} s of chair time at {rate:g} Hz SYNC) "
+          f"on {config.interface}:{config.channel}", file=sys.stderr)
+    try:
+        chair.serve(args.duration, lambda: bool(stopped))
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        truth = chair.sim.truth()
+        print(f"hfmcd sim: {chair.syncs} SYNCs answered, {chair.sim.t_s:.2f} s of chair time, "
+              f"distance {truth.distance_m:.2f} m, heading {truth.heading_rad:.3f} rad, "
+              f"{chair.sent} frames sent, {chair.send_failures} send failures"
+              + (" (scenario finished)" if chair.done else ""))
+        chair.close()
+    return EXIT_OK

@@ -11,10 +11,11 @@ runs in one thread; ``hfmcd sim`` runs the same chair in real time as its own pr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from hfmcd.bus import BusConfig, CanPort, open_bus
-from hfmcd.sim.nodes import NodeRunner, SimulatedChairNodes
+from hfmcd.sim.nodes import SimulatedChairNodes
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.simulation import ChairSimulation
 from hfmcd.sim.sources import SensorValues
@@ -60,16 +61,49 @@ class SimulatedChair:
 
     def __init__(self, scenario: Scenario, bus: BusConfig, *, clock_ns: Callable[[], int],
                  dt: float, seed: int | None = None, watchdog_s: float = 0.1) -> None:
-        self.sim = ChairSimulation(scenario, seed=seed, dt=dt)
+        # the plant integrates in steps of at most 2 ms, whatever the loop rate
+        self.sim = ChairSimulation(scenario, seed=seed, dt=dt, substeps=max(2, math.ceil(dt / 0.002 - 1e-9)))
         self.source = PlantSource(self.sim)
         self.nodes = SimulatedChairNodes.create(self.source, seed=0 if seed is None else seed,
                                                 watchdog_s=watchdog_s)
         self.port: CanPort = open_bus(bus, accept_ids=self.nodes.rx_ids, clock_ns=clock_ns)
-        self.runner = NodeRunner(self.port, self.nodes, clock_ns=clock_ns)
+        self.clock_ns = clock_ns
+        self.sync_id = next(iter(self.nodes.nodes.values())).codec.message_id("SYNC")
+        self.syncs = 0
+        self.sent = 0
+        self.send_failures = 0
+
+    def step(self, timeout_s: float = 0.0, budget: int = 1000) -> None:
+        """Handle every frame waiting: the nodes react, and each SYNC moves the plant one
+        period on (after the nodes answered it from the state at the SYNC), so the chair's
+        time is the daemon's SYNC count, on a simulated clock and in real time alike."""
+        for rx in self.port.drain(budget, timeout_s):
+            if rx.is_error:
+                continue
+            for frame in self.nodes.on_frame(rx.t_ns, rx.arbitration_id, rx.data):
+                if self.port.send(frame):
+                    self.sent += 1
+                else:
+                    self.send_failures += 1
+            if rx.arbitration_id == self.sync_id:
+                self.source.advance()
+                self.syncs += 1
+        for frame in self.nodes.poll(self.clock_ns()):
+            if self.port.send(frame):
+                self.sent += 1
+            else:
+                self.send_failures += 1
 
     def advance(self, _tick: int = 0) -> None:
-        self.runner.step()
-        self.source.advance()
+        """The simulated-clock loop's ``between`` hook."""
+        self.step()
+
+    def serve(self, duration_s: float | None, should_stop) -> None:
+        """Real time (``hfmcd sim``): react to the bus until the scenario ends, ``duration_s``
+        passes or ``should_stop()``."""
+        end = None if duration_s is None else self.clock_ns() + round(duration_s * 1e9)
+        while not should_stop() and not self.done and (end is None or self.clock_ns() < end):
+            self.step(timeout_s=0.001)
 
     @property
     def done(self) -> bool:

@@ -67,7 +67,7 @@ def test_sim_on_a_virtual_channel_runs_for_its_duration(capsys: pytest.CaptureFi
 
 
 @pytest.mark.parametrize(("argv", "status", "message"), [
-    (["sim", "--scenario", "slope"], EXIT_FAILURE, "plant"),
+    (["sim", "--scenario", "slope"], EXIT_CONFIG, "uphill"),  # names the valid scenarios
     (["sim", "--demo", "--fault", "RIM_X:silent"], EXIT_CONFIG, "--fault"),
     (["sim", "--demo", "--source", "trace"], EXIT_CONFIG, "--trace"),
     (["sim", "--channel", "hfmcdnosuch0", "--duration", "0.1"], EXIT_FAILURE, "hfmcdnosuch0"),
