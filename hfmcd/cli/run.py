@@ -53,6 +53,7 @@ def load_params(path: str | None):
 
 def main(args: argparse.Namespace) -> int:
     from hfmcd.runtime.daemon import DaemonOptions, run_daemon
+    from hfmcd.runtime.realtime import RealtimeConfig
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -61,7 +62,13 @@ def main(args: argparse.Namespace) -> int:
                     bitrate=params["bus.bitrate"])
     record_dir = None if args.no_record else (args.record_dir or os.environ.get("LOGS_DIRECTORY")
                                                or ("records" if args.sim else None))
-    opt = DaemonOptions(
+    rt = RealtimeConfig(
+        sched_fifo_priority=params["realtime.sched_fifo_priority"],
+        lock_memory=params["realtime.lock_memory"],
+        cpu_affinity=() if params["realtime.cpu"] < 0 else (params["realtime.cpu"],),
+        cpu_dma_latency_us=None if params["realtime.cpu_dma_latency_us"] < 0 else params["realtime.cpu_dma_latency_us"],
+        gc_freeze=params["realtime.gc_freeze"])
+    opt = DaemonOptions(realtime=rt,
         params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
         sim_scenario=args.sim, seed=args.seed,
         mode=AssistMode[args.mode.upper()] if args.mode else None,

@@ -22,6 +22,11 @@ TUNABLES = Schema([
     # loop and bus ------------------------------------------------------------------------
     _p("loop.rate_hz", float, 500.0, 20.0, 1000.0, "Hz", "control loop rate; refused above what the bus bitrate carries (hfmcd dbc load)", R),
     _p("loop.overrun_fraction", float, 0.5, 0.05, 1.0, "", "a period starting later than this fraction of a period counts as an overrun", R),
+    _p("realtime.sched_fifo_priority", int, 0, 0, 99, "", "SCHED_FIFO priority of the loop (0: the default scheduler); needs CAP_SYS_NICE", R),
+    _p("realtime.lock_memory", bool, False, None, None, "", "mlockall the daemon's memory; needs CAP_IPC_LOCK", R),
+    _p("realtime.cpu", int, -1, -1, 1023, "", "pin the loop to this CPU (-1: any)", R),
+    _p("realtime.cpu_dma_latency_us", int, -1, -1, 10000, "µs", "hold /dev/cpu_dma_latency at this value (-1: off; 0 keeps the CPU awake)", R),
+    _p("realtime.gc_freeze", bool, True, None, None, "", "freeze the garbage collector's start-up objects and collect rarely", R),
     _p("bus.bitrate", int, 1_000_000, 125_000, 1_000_000, "bit/s", "CAN bitrate the bus runs at (for the bus-load check)", R),
     _p("bus.health_timeout_s", float, 0.35, 0.05, 2.0, "s", "motor health frames (10 Hz) older than this are stale", R),
     # chair model -------------------------------------------------------------------------

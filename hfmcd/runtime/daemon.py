@@ -33,7 +33,7 @@ from hfmcd.record import Recorder, RecorderConfig, standard_metadata
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
-from hfmcd.types import AssistMode, MotorMode, SafetyState
+from hfmcd.types import AssistMode, MotorMode
 
 log = logging.getLogger("hfmcd.daemon")
 
@@ -110,6 +110,18 @@ def default_mode(params: ParamSet, scenario: str | None) -> AssistMode:
     return mode
 
 
+def warm_up(core) -> None:
+    """Run the core's code paths once before the first command goes out: the motors'
+    100 ms watchdog starts with the first command, and a first tick that pays for lazy
+    imports and first-call costs must not be the one that lets it expire."""
+    from hfmcd.types import NODE_COUNT, OperatorRequest, TickInput
+
+    s = core.initial_state()
+    for k in range(3):
+        s, _ = core.step(s, TickInput(tick=k, valid=(True,) * NODE_COUNT,
+                                      request=OperatorRequest(AssistMode.SENSORLESS)))
+
+
 class _StopFlag:
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -118,96 +130,132 @@ class _StopFlag:
         self.signal = signum
 
 
-def run_daemon(opt: DaemonOptions) -> RunSummary:
-    params = opt.params
-    codec = Codec.load()
-    rate = params["loop.rate_hz"]
-    check_rate(rate, params["bus.bitrate"], codec)
-    period_ns = round(1e9 / rate)
-    cfg = core_config(params)
-    core = build_core(cfg)
-    sim = opt.sim_scenario is not None
+class Session:
+    """Everything one run owns: codec, core, bus port, recorder, loop and (with --sim) the
+    simulated chair. Tests build one with :meth:`open` and drive ``loop`` tick by tick,
+    injecting faults into ``chair.nodes`` or ``chair.port``; :func:`run_daemon` runs it."""
 
-    recorder = None
-    if opt.record_dir:
-        meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict())
-        meta["run"] = {"version": __version__, "scenario": opt.sim_scenario or "",
-                       "interface": "virtual" if sim else opt.bus.interface}
-        recorder = Recorder.start(RecorderConfig(directory=opt.record_dir), meta)
+    def __init__(self, opt: DaemonOptions) -> None:
+        params = opt.params
+        self.options = opt
+        self.codec = codec = Codec.load()
+        self.rate_hz = rate = params["loop.rate_hz"]
+        check_rate(rate, params["bus.bitrate"], codec)
+        self.period_ns = round(1e9 / rate)
+        self.config = cfg = core_config(params)
+        core = build_core(cfg)
+        warm_up(core)
+        sim = opt.sim_scenario is not None
+        self.recorder = None
+        self.chair = None
+        self.port = None
+        try:
+            if opt.record_dir:
+                meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict())
+                meta["run"] = {"version": __version__, "scenario": opt.sim_scenario or "",
+                               "interface": "virtual" if sim else opt.bus.interface}
+                self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir), meta)
+            if sim:
+                from hfmcd.runtime.simworld import SimulatedChair
+                from hfmcd.sim.scenarios import scenario as get_scenario
 
-    chair = None
-    if sim:
-        from hfmcd.runtime.simworld import SimulatedChair
-        from hfmcd.sim.scenarios import scenario as get_scenario
+                scen = get_scenario(opt.sim_scenario)
+                self.clock = SimulatedClock()
+                channel = f"hfmcd-sim-{os.getpid()}-{id(self.clock)}"
+                bus_cfg = BusConfig(interface="virtual", channel=channel, kernel_timestamps=False)
+                self.port = open_bus(bus_cfg, codec=codec, clock_ns=self.clock.now_ns)
+                self.chair = SimulatedChair(scen, bus_cfg, clock_ns=self.clock.now_ns, dt=cfg.dt, seed=opt.seed)
+                self.duration_s = opt.duration_s if opt.duration_s is not None else scen.duration_s
+            else:
+                self.clock = MonotonicClock()
+                self.port = open_bus(opt.bus, codec=codec)
+                self.duration_s = opt.duration_s
+        except BaseException:
+            self.close()
+            raise
+        self.loop = ControlLoop(
+            core=core, codec=codec, port=self.port, clock=self.clock, period_ns=self.period_ns,
+            recorder=self.recorder, health_timeout_ns=round(params["bus.health_timeout_s"] * 1e9),
+            rx_budget=rx_budget(params["bus.bitrate"], 1.0 / rate),
+            overrun_fraction=params["loop.overrun_fraction"],
+            between=self.chair.advance if self.chair else None)
+        self.loop.set_mode(opt.mode if opt.mode is not None else default_mode(params, opt.sim_scenario))
+        self.summary = RunSummary()
 
-        scen = get_scenario(opt.sim_scenario)
-        clock = SimulatedClock()
-        channel = f"hfmcd-sim-{os.getpid()}-{id(clock)}"
-        bus_cfg = BusConfig(interface="virtual", channel=channel, kernel_timestamps=False)
-        port = open_bus(bus_cfg, codec=codec, clock_ns=clock.now_ns)
-        chair = SimulatedChair(scen, bus_cfg, clock_ns=clock.now_ns, dt=cfg.dt, seed=opt.seed)
-        duration = opt.duration_s if opt.duration_s is not None else scen.duration_s
-    else:
-        clock = MonotonicClock()
-        port = open_bus(opt.bus, codec=codec)
-        duration = opt.duration_s
+    def step(self):
+        """One period, with the summary kept up to date; returns the TickOutput."""
+        loop, summary = self.loop, self.summary
+        out = loop.step()
+        e = out.estimate
+        summary.peak_speed_m_s = max(summary.peak_speed_m_s, abs(e.velocity_m_s))
+        summary.peak_pitch_rad = max(summary.peak_pitch_rad, e.pitch_rad)
+        if out.safety.transition:
+            summary.safety_events.append(f"{out.tick * 1e-9 * self.period_ns:8.3f} s  "
+                                         f"{out.safety.state.name}: {out.safety.reason}")
+        summary.distance_m += abs(e.velocity_m_s) * self.period_ns * 1e-9
+        loop.sleep_to_next()
+        return out
 
-    loop = ControlLoop(core=core, codec=codec, port=port, clock=clock, period_ns=period_ns,
-                       recorder=recorder, health_timeout_ns=round(params["bus.health_timeout_s"] * 1e9),
-                       rx_budget=rx_budget(params["bus.bitrate"], 1.0 / rate),
-                       overrun_fraction=params["loop.overrun_fraction"],
-                       between=chair.advance if chair else None)
-    loop.set_mode(opt.mode if opt.mode is not None else default_mode(params, opt.sim_scenario))
-
-    stop = _StopFlag()
-    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
-    rt = apply_realtime(opt.realtime) if not sim else None
-    summary = RunSummary()
-    wall0 = time.monotonic()
-    end_tick = None if duration is None else round(duration * rate)
-    try:
-        while stop.signal is None and (end_tick is None or loop.tick < end_tick):
-            if chair is not None and chair.done:
+    def run(self, should_stop=lambda: False) -> None:
+        """Until the duration, the scenario's end or ``should_stop()``; then shut down."""
+        end_tick = None if self.duration_s is None else round(self.duration_s * self.rate_hz)
+        while not should_stop() and (end_tick is None or self.loop.tick < end_tick):
+            if self.chair is not None and self.chair.done:
                 break
-            out = loop.step()
-            e = out.estimate
-            summary.peak_speed_m_s = max(summary.peak_speed_m_s, abs(e.velocity_m_s))
-            summary.peak_pitch_rad = max(summary.peak_pitch_rad, e.pitch_rad)
-            if out.safety.transition:
-                summary.safety_events.append(f"{loop.tick * 1e-9 * period_ns:8.3f} s  "
-                                             f"{out.safety.state.name}: {out.safety.reason}")
-            summary.distance_m += abs(e.velocity_m_s) * period_ns * 1e-9
-            loop.sleep_to_next()
-        # controlled shutdown: ramp out, then disable
+            self.step()
+        self.shutdown()
+
+    def shutdown(self) -> None:
+        """Controlled stop: the assist ramps out (SAFE_STOP), then both motors DISABLED."""
+        loop = self.loop
         loop.request_stop()
-        ramp_ticks = round(SHUTDOWN_RAMP_S * rate)
-        for _ in range(ramp_ticks):
-            out = loop.step()
+        for _ in range(round(SHUTDOWN_RAMP_S * self.rate_hz)):
+            out = self.step()
             if out.motor_mode != MotorMode.TORQUE or (out.torque_l_nm == 0 and out.torque_r_nm == 0):
                 break
-            loop.sleep_to_next()
         for side in (Side.L, Side.R):
-            port.send(codec.encode(TorqueCommand(side, 0.0, MotorMode.DISABLED)))
+            self.port.send(self.codec.encode(TorqueCommand(side, 0.0, MotorMode.DISABLED)))
+
+    def close(self) -> RunSummary:
+        summary = self.summary if hasattr(self, "summary") else RunSummary()
+        loop = getattr(self, "loop", None)
+        if loop is not None:
+            summary.ticks = loop.tick
+            summary.simulated_s = loop.tick * self.period_ns * 1e-9
+            summary.timing = asdict(loop.timing.snapshot())
+            summary.final_state = loop.safety_state.name
+        if self.chair is not None:
+            self.chair.close()
+            self.chair = None
+        if self.port is not None:
+            self.port.close()
+            self.port = None
+        if self.recorder is not None:
+            path = self.recorder.stats().current_path
+            st = self.recorder.close()
+            summary.record_path = st.current_path or path
+            summary.record_dropped = st.dropped
+            summary.record_fault = st.fault or st.last_fault
+            self.recorder = None
+        return summary
+
+
+def run_daemon(opt: DaemonOptions) -> RunSummary:
+    session = Session(opt)
+    stop = _StopFlag()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    rt = apply_realtime(opt.realtime) if session.chair is None else None
+    wall0 = time.monotonic()
+    try:
+        session.run(lambda: stop.signal is not None)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         if rt is not None:
             rt.release()
+        summary = session.close()
         summary.wall_s = time.monotonic() - wall0
-        summary.ticks = loop.tick
-        summary.simulated_s = loop.tick * period_ns * 1e-9
-        summary.timing = asdict(loop.timing.snapshot())
-        summary.final_state = loop.safety_state.name
-        if chair is not None:
-            chair.close()
-        port.close()
-        if recorder is not None:
-            path = recorder.stats().current_path
-            st = recorder.close()
-            summary.record_path = st.current_path or path
-            summary.record_dropped = st.dropped
-            summary.record_fault = st.fault or st.last_fault
     return summary
 
 
-__all__ = ["DaemonOptions", "RunSummary", "run_daemon", "check_rate", "SafetyState"]
+__all__ = ["DaemonOptions", "RunSummary", "Session", "run_daemon", "check_rate"]
