@@ -93,7 +93,7 @@ class LateralForceConfig:
     """Force-type lateral rejection (fig. 4.17), lateral axis Δθ = θ_r − θ_l, SI units.
 
     J_n, B_n
-        Nominal yaw model, kg·m², N·m·s/rad. Default ChairModel.J_yaw = 4.0, B_yaw = 1.0.
+        Nominal yaw model, kg·m², N·m·s/rad. Default ChairModel.J_yaw = 4.29, B_yaw = 1.0.
     tau_s
         Time constant of Q = 1/(τs + 1), s. Default 0.1: rejects a cross slope within a few
         tenths of a second, leaving the heading offset τ·d/B·r/track (0.1 s · 5 N·m / 1 ≈
@@ -191,8 +191,8 @@ class LateralPositionConfig:
         Stiffness against d_lat, N·m/rad of Δθ (> 0). Default 100: a 5 N·m cross-slope
         torque leaves 0.05 rad of Δθ, i.e. 0.027 rad (1.5°) of heading.
     K_D
-        Damping, N·m·s/rad (≥ 0). Default 27: with J = 4, B = 1 the closed loop (4.13) has
-        ω_n = √(K_P/J) = 5 rad/s and ζ = (B + K_D)/(2√(K_P J)) = 0.7.
+        Damping, N·m·s/rad (≥ 0). Default 28: with J = 4.29, B = 1 the closed loop (4.13) has
+        ω_n = √(K_P/J) = 4.8 rad/s and ζ = (B + K_D)/(2√(K_P J)) = 0.70.
     J_d, B_d
         The forward-type impedance C_1 on the lateral axis (fig. 4.18's red blocks), kg·m²
         and N·m·s/rad (≥ 0). Default 0.
@@ -212,7 +212,7 @@ class LateralPositionConfig:
     J_n: float = _CHAIR.J_yaw
     B_n: float = _CHAIR.B_yaw
     K_P: float = 100.0
-    K_D: float = 27.0
+    K_D: float = 28.0
     J_d: float = 0.0
     B_d: float = 0.0
     derivative_cutoff_rad_s: float = 30.0

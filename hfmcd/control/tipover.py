@@ -48,17 +48,19 @@ class TipOverConfig:
     alpha_max
         Maximum assist ratio α_max (dimensionless, ≤ 5). Default 2.0 (FeedforwardConfig's).
     beta_s
-        β of (4.7), s (> 0). Default 0.15: at rest on level ground (m = φ0 = 0.1 rad) a
-        front-wheel lift at φ̇ = 0.5 rad/s halves α (ln 2/(0.5/0.1) ≈ 0.14 s), and at 1 rad/s
-        quarters it.
+        β of (4.7), s (> 0). Default 0.28: at rest on level ground (m = φ0 = 0.20 rad) a
+        front-wheel lift at φ̇ = 0.5 rad/s halves α (β = ln 2 · φ0/0.5 ≈ 0.277 s, rounded to
+        0.28: α/α_max = e^(−0.7) = 0.497), and at 1 rad/s quarters it (e^(−1.4) = 0.247).
+        Scale β with φ0: α at rest depends on β φ̇/φ0 only, the pitch rate as a
+        fraction of the margin per second.
     phi0_rad
-        Balance-point pitch φ0, rad (> 0). Default ChairModel.phi0_rad = 0.10.
+        Balance-point pitch φ0, rad (> 0). Default ChairModel.phi0_rad = 0.20.
     guard_band_rad
         Width of the guard before the balance point, rad (> 0, < φ0). Default 0.02 (1.1°).
     """
 
     alpha_max: float = 2.0
-    beta_s: float = 0.15
+    beta_s: float = 0.28
     phi0_rad: float = _CHAIR.phi0_rad
     guard_band_rad: float = 0.02
 

@@ -57,7 +57,7 @@ TUNABLES = Schema([
     _p("feedforward.tau_slow_s", float, 1.0, 0.005, 5.0, "s", "assist time constant while the push is let go (4.3)"),
     # tip-over (4.6), (4.7) ---------------------------------------------------------------
     _p("tipover.enabled", bool, True, None, None, "", "scale the assist by the tip-over ratio of (4.7)"),
-    _p("tipover.beta_s", float, 0.15, 0.001, 5.0, "s", "β of (4.7): how fast the assist falls with the pitch rate"),
+    _p("tipover.beta_s", float, 0.28, 0.001, 5.0, "s", "β of (4.7): how fast the assist falls with the pitch rate"),
     _p("tipover.guard_band_rad", float, 0.02, 0.001, 0.2, "rad", "margin φ0 − φ̂ below which (4.7) ramps to zero"),
     # forward disturbance attenuation (4.1), fig. 4.5 ------------------------------------
     _p("attenuation.enabled", bool, True, None, None, "", "velocity-type impedance against gravity on slopes (fig. 4.5)"),
@@ -67,7 +67,7 @@ TUNABLES = Schema([
     _p("lateral.type", int, 1, 0, 2, "", "lateral disturbance rejection: 0 none, 1 force type, 2 position type"),
     _p("lateral.force_tau_s", float, 0.1, 0.005, 5.0, "s", "force type: disturbance observer time constant"),
     _p("lateral.K_P", float, 100.0, 0.0, 2000.0, "N·m/rad", "position type: stiffness on the heading error"),
-    _p("lateral.K_D", float, 27.0, 0.0, 500.0, "N·m·s/rad", "position type: damping on the heading-rate error"),
+    _p("lateral.K_D", float, 28.0, 0.0, 500.0, "N·m·s/rad", "position type: damping on the heading-rate error"),
     _p("lateral.max_torque_nm", float, 40.0, 0.0, 80.0, "N·m", "largest lateral correction torque"),
     # torque-sensorless power assist (5.2), fig. 5.7 -------------------------------------
     _p("sensorless.J_M", float, 1.5, 0.01, 50.0, "kg·m²", "target impedance inertia J_M (per wheel)"),

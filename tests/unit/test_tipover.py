@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hfmcd.control.tipover import TipOverConfig, TipOverProtection
 from hfmcd.errors import ParameterError
 
-CFG = TipOverConfig()           # α_max 2.0, β 0.15 s, φ0 0.10 rad, guard 0.02 rad
+CFG = TipOverConfig()           # α_max 2.0, β 0.28 s, φ0 0.20 rad, guard 0.02 rad
 TIP = TipOverProtection(CFG)
 
 
@@ -31,8 +31,14 @@ def test_outside_the_guard_it_is_4_7_as_printed(phi, rate):
 
 
 def test_default_beta_halves_the_assist_at_half_a_radian_per_second():
-    # the design point of TipOverConfig's docstring: ln 2/(0.5/0.1) ≈ 0.14 s ≈ β
-    assert alpha(0.0, 0.5) / CFG.alpha_max == pytest.approx(0.5, abs=0.03)
+    # The design point of TipOverConfig's docstring: at rest (m = φ0) α/α_max = e^(−β φ̇/φ0),
+    # so β = ln 2 · φ0/0.5 halves it at 0.5 rad/s and quarters it at 1 rad/s. The default is
+    # that β rounded to 0.01 s (|Δβ| ≤ 0.005 s), which moves the ratio r by at most
+    # r · φ̇/φ0 · 0.005 = 0.5 · 2.5 · 0.005 ≈ 0.006 (and 0.25 · 5 · 0.005 ≈ 0.006): ±0.01.
+    phi0 = CFG.phi0_rad
+    assert CFG.beta_s == pytest.approx(math.log(2.0) * phi0 / 0.5, abs=0.005)
+    assert alpha(0.0, 0.5) / CFG.alpha_max == pytest.approx(0.5, abs=0.01)
+    assert alpha(0.0, 1.0) / CFG.alpha_max == pytest.approx(0.25, abs=0.01)
 
 
 def test_pitching_down_is_clamped_to_alpha_max():
@@ -54,7 +60,8 @@ def test_non_finite_input_gives_no_assist(phi):
 
 def test_more_pitch_up_rate_gives_less_assist():
     rates = np.linspace(0.0, 5.0, 200)
-    for phi in (-0.05, 0.0, 0.05, 0.079, 0.09, 0.099):
+    phi0, g = CFG.phi0_rad, CFG.guard_band_rad
+    for phi in (-0.05, 0.0, 0.05, phi0 - g - 0.001, phi0 - g / 2, phi0 - 0.001):  # guard too
         a = np.array([alpha(phi, r) for r in rates])
         assert np.all(np.diff(a) < 0)                       # strictly for φ̇ > 0
     # and, at a given pitch-up rate, nearer the balance point gives less
@@ -92,7 +99,7 @@ def test_phase_plane_shape_of_fig_4_8():
         values = [alpha(phi0 - m, c * m) for m in np.linspace(CFG.guard_band_rad, 0.5, 25)]
         assert np.allclose(values, CFG.alpha_max * math.exp(-CFG.beta_s * c), rtol=1e-12)
     # steeper rays, less assist
-    assert alpha(0.0, 2.0 * 0.1) > alpha(0.0, 10.0 * 0.1)
+    assert alpha(0.0, 2.0 * phi0) > alpha(0.0, 10.0 * phi0)
     # zone A (φ_CG < 0, falling back or still): full assist
     assert alpha(0.0, -0.5) == CFG.alpha_max
     # zone B (φ_CG < 0, φ̇_CG > 0): reduced, not removed
@@ -108,7 +115,7 @@ def test_step_pattern():
 
 
 @pytest.mark.parametrize("kw,name", [
-    (dict(guard_band_rad=0.1), "guard_band_rad"),      # must stay below φ0
+    (dict(guard_band_rad=TipOverConfig().phi0_rad), "guard_band_rad"),   # must stay below φ0
     (dict(guard_band_rad=0.0), "guard_band_rad"),
     (dict(beta_s=0.0), "beta_s"),
     (dict(phi0_rad=-0.1), "phi0_rad"),

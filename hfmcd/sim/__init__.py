@@ -1,0 +1,1 @@
+"""Simulated wheelchair: plant, sensors, rider, scenarios (pure) and CAN nodes (adapters)."""

@@ -1,0 +1,239 @@
+"""Scenarios as data: the ground along the path, what the rider does, and the seed (L1, pure).
+
+The ground is a course of straight segments laid along the path the chair travels (indexed by
+the distance s = r θ its wheels have rolled, forward positive, so rolling back down a hill
+comes back over the same ground), joined by short smooth transitions. The first segment
+extends backward from s = 0 and the last one forward past its end. What the rider does is a pattern in time (`hfmcd.sim.rider`); the
+rider does not watch where the chair is, so in chained scenarios the strokes may meet the
+ground a little early or late depending on how much the assist helped.
+
+`SCENARIOS` holds the named scenarios; each is short enough for fast tests.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from dataclasses import dataclass, field
+
+from hfmcd.errors import ParameterError
+from hfmcd.sim.plant import GroundSlope
+from hfmcd.sim.rider import (HandsOff, OneHandStrokes, Overlay, PushStrokes, RiderPattern,
+                             Sequence, WheelieAction)
+from hfmcd.types import require_positive, require_range
+
+_MAX_SLOPE_RAD = 0.35       # 20°: far steeper than any ramp a wheelchair should use
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """A straight piece of ground.
+
+    along_slope_rad: uphill positive in the direction of travel; cross_slope_rad: right side
+    lower positive; heading_rad: the road's direction in the world frame (left positive).
+    """
+
+    length_m: float
+    along_slope_rad: float = 0.0
+    cross_slope_rad: float = 0.0
+    heading_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_positive("length_m", self.length_m)
+        require_range("along_slope_rad", self.along_slope_rad, -_MAX_SLOPE_RAD, _MAX_SLOPE_RAD,
+                      "rad")
+        require_range("cross_slope_rad", self.cross_slope_rad, -_MAX_SLOPE_RAD, _MAX_SLOPE_RAD,
+                      "rad")
+        require_range("heading_rad", self.heading_rad, -2 * math.pi, 2 * math.pi, "rad")
+
+
+@dataclass(frozen=True, slots=True)
+class Course:
+    """Segments one after another along the path.
+
+    Where two segments meet, slope, cross slope and road heading blend linearly over
+    `transition_m` centred on the joint: a rounded crest or sag and a warped camber change, as
+    a paved surface has, rather than a fold the chair could not roll over smoothly. The frame
+    rests on the chord from the rear wheels to the casters, whose pitch is taken as the
+    slope half-way between them (exact for a uniform slope, second-order in a transition).
+    """
+
+    segments: tuple[Segment, ...]
+    transition_m: float = 0.5
+    _starts: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    _uniform: tuple[GroundSlope, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.segments or not all(isinstance(g, Segment) for g in self.segments):
+            raise ParameterError("segments", self.segments, "must be a non-empty tuple of Segment")
+        require_positive("transition_m", self.transition_m)
+        for g in self.segments[1:-1]:
+            if g.length_m < self.transition_m:
+                raise ParameterError("length_m", g.length_m,
+                                     f"must be >= transition_m = {self.transition_m} m "
+                                     "for a segment between two others")
+        starts = [0.0]
+        for g in self.segments[:-1]:
+            starts.append(starts[-1] + g.length_m)
+        object.__setattr__(self, "_starts", tuple(starts))
+        object.__setattr__(self, "_uniform", tuple(
+            GroundSlope(g.along_slope_rad, g.cross_slope_rad, g.heading_rad, g.along_slope_rad)
+            for g in self.segments))
+
+    @property
+    def length_m(self) -> float:
+        """Sum of the segment lengths (the last one continues beyond)."""
+        return sum(g.length_m for g in self.segments)
+
+    def _blend(self, s: float) -> tuple[int, float]:
+        """(segment index at s, weight of the next segment in a transition, else 0)."""
+        starts = self._starts
+        i = bisect_right(starts, s) - 1
+        if i < 0:
+            i = 0
+        half = 0.5 * self.transition_m
+        if i > 0 and s - starts[i] < half:           # in the transition into segment i
+            return i - 1, (s - starts[i] + half) / self.transition_m
+        if i + 1 < len(starts) and starts[i + 1] - s < half:
+            return i, (s - starts[i + 1] + half) / self.transition_m
+        return i, 0.0
+
+    def _value(self, i: int, w: float) -> tuple[float, float, float]:
+        a = self.segments[i]
+        if w == 0.0:
+            return a.along_slope_rad, a.cross_slope_rad, a.heading_rad
+        b = self.segments[i + 1]
+        return (a.along_slope_rad + w * (b.along_slope_rad - a.along_slope_rad),
+                a.cross_slope_rad + w * (b.cross_slope_rad - a.cross_slope_rad),
+                a.heading_rad + w * (b.heading_rad - a.heading_rad))
+
+    def ground_at(self, s_m: float, caster_ahead_m: float) -> GroundSlope:
+        """The ground under a chair whose rear wheels are at path distance `s_m`."""
+        i, w = self._blend(s_m)
+        j, wc = self._blend(s_m + 0.5 * caster_ahead_m)
+        if w == 0.0 and wc == 0.0 and i == j:
+            return self._uniform[i]
+        along, cross, heading = self._value(i, w)
+        return GroundSlope(along, cross, heading, self._value(j, wc)[0])
+
+
+def level_course() -> Course:
+    """Level ground without end."""
+    return Course((Segment(100.0),))
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A run of the simulator: ground, rider, duration and seed.
+
+    initial_charge is the battery's state of charge (0..1); initial_motor_temp_c None means
+    ambient.
+    """
+
+    name: str
+    duration_s: float
+    course: Course
+    rider: RiderPattern
+    seed: int = 0
+    initial_speed_m_s: float = 0.0
+    initial_charge: float = 0.9
+    initial_motor_temp_c: float | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ParameterError("name", self.name, "must be a non-empty string")
+        require_positive("duration_s", self.duration_s)
+        if not isinstance(self.course, Course):
+            raise ParameterError("course", self.course, "must be a Course")
+        if not callable(self.rider):
+            raise ParameterError("rider", self.rider, "must be a rider pattern (callable)")
+        require_range("initial_speed_m_s", self.initial_speed_m_s, -3.0, 3.0, "m/s")
+        require_range("initial_charge", self.initial_charge, 0.0, 1.0)
+
+
+# ground and rider of each named scenario; the tour reuses them
+_UP = 0.05          # rad, 2.9° (1:20), a ramp a rider climbs with some effort
+_CROSS = 0.05       # rad, right side lower: a steep pavement camber
+
+_LEVEL_STROKES = PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=20.0, variability=0.1, seed=1)
+_UPHILL_STROKES = PushStrokes(peak_nm=25.0, push_s=0.5, recovery_s=0.45, start_s=0.5,
+                              stop_s=22.0, lean_rad=-0.08, base_lean_rad=-0.12,
+                              variability=0.1, seed=2)
+_BRAKING = PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=5.0, stop_s=26.0,
+                       lean_rad=0.0, variability=0.1, seed=3, braking=True)
+_CROSS_STROKES = PushStrokes(peak_nm=12.0, start_s=0.5, stop_s=20.0)
+# the push at 13 s: 26 N·m a rim, 52 N·m in all, 1.5 τ* of the default chair (τ* ≈ 34.5 N·m,
+# docs/simulator.md), the plant tests' hard push: the casters lift for 0.35 s, to 0.046 rad
+_WHEELIE = Overlay((WheelieAction(start_s=2.0, lift_s=0.5, hold_s=4.0, lower_s=1.5),
+                    PushStrokes(peak_nm=26.0, push_s=0.3, recovery_s=0.0, start_s=13.0,
+                                stop_s=13.1, lean_rad=0.0)))
+_ONE_HAND = Overlay((
+    OneHandStrokes(side="right", peak_nm=10.0, rise_s=1.0, fall_s=0.5, recovery_s=0.6,
+                   start_s=0.5, stop_s=7.0),
+    OneHandStrokes(side="right", peak_nm=12.0, rise_s=0.4, fall_s=0.4, recovery_s=0.7,
+                   jab_nm=8.0, jab_s=0.08, start_s=8.0, stop_s=24.0)))
+
+_TOUR_COURSE = Course((
+    Segment(15.0),
+    Segment(5.0, along_slope_rad=_UP),
+    Segment(6.0),
+    Segment(12.0, along_slope_rad=-_UP),
+    Segment(6.0),
+    Segment(20.0, cross_slope_rad=_CROSS),
+    Segment(100.0),
+))
+# The tour's hill strokes are a little harder than the uphill scenario's (27 against 25 N·m):
+# without assist the chair then crests the 5 m ramp at ≈ 25 s, 7 s before the rider's next
+# part; at 25 N·m it stalls 0.2 m short and rolls back down when the strokes end.
+_TOUR_RIDER = Sequence((
+    (0.0, PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=14.0, variability=0.1, seed=11)),
+    (14.0, PushStrokes(peak_nm=27.0, push_s=0.5, recovery_s=0.45, stop_s=18.0,
+                       lean_rad=-0.08, base_lean_rad=-0.12, variability=0.1, seed=12)),
+    (32.0, PushStrokes(peak_nm=15.0, stop_s=4.0)),
+    (38.0, PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=3.0, stop_s=14.0,
+                       lean_rad=0.0, seed=13, braking=True)),
+    (54.0, PushStrokes(peak_nm=12.0, stop_s=14.0)),
+    (70.0, _ONE_HAND),
+    (96.0, _WHEELIE),
+))
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s for s in (
+        Scenario("standstill", 20.0, level_course(), HandsOff(), seed=100,
+                 description="rider seated, hands off, level: observer drift and calibration"),
+        Scenario("level", 30.0, level_course(), _LEVEL_STROKES, seed=101,
+                 description="push strokes (fig. 5.14) for 19 s, then coasting to rest"),
+        Scenario("uphill", 30.0,
+                 Course((Segment(3.0), Segment(60.0, along_slope_rad=_UP), Segment(50.0))),
+                 _UPHILL_STROKES, seed=102,
+                 description="onto a 1:20 ramp, hard strokes leaning forward; at 22 s the "
+                             "rider lets go and the chair rolls back (fig. 4.9)"),
+        Scenario("downhill", 30.0,
+                 Course((Segment(1.0), Segment(60.0, along_slope_rad=-_UP), Segment(50.0))),
+                 _BRAKING, seed=103, initial_speed_m_s=0.8,
+                 description="rolls over the crest of a 1:20 ramp, hands off, then braking "
+                             "grips from 5 s (fig. 4.10)"),
+        Scenario("cross-slope", 30.0, Course((Segment(100.0, cross_slope_rad=_CROSS),)),
+                 _CROSS_STROKES, seed=104, initial_speed_m_s=1.0,
+                 description="equal strokes on a 1:20 camber, right side lower: gravity turns "
+                             "the chair downhill (figs. 4.3, 4.19–4.22)"),
+        Scenario("wheelie", 20.0, level_course(), _WHEELIE, seed=105,
+                 description="wheelie balanced for 4 s from 2 s, lowered; a hard push at 13 s "
+                             "lifts the casters briefly (fig. 4.8 zone B, fig. 3.14)"),
+        Scenario("one-hand", 30.0, level_course(), _ONE_HAND, seed=106,
+                 description="right hand only: slow strokes turn the chair (to 7 s), strokes "
+                             "with a torque-rate jab ask to go straight (figs. 6.4, 6.8, 6.9)"),
+        Scenario("tour", 118.0, _TOUR_COURSE, _TOUR_RIDER, seed=107,
+                 description="level, uphill, level, downhill, cross slope, one-hand, wheelie"),
+    )
+}
+
+
+def scenario(name: str) -> Scenario:
+    """The named scenario; ParameterError lists the names when it is unknown."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ParameterError("scenario", name, f"must be one of {sorted(SCENARIOS)}") from None
