@@ -1,0 +1,290 @@
+"""The control socket's wire format: newline-delimited JSON requests and replies.
+
+One request per line, one reply per request, in order::
+
+    {"id": 7, "cmd": "param.set", "args": {"name": "feedforward.alpha", "value": 1.2}}
+    {"id": 7, "ok": true, "result": {...}}
+    {"id": 7, "ok": false, "error": {"code": "invalid_param", "message": "...", "data": {...}}}
+
+``id`` is any JSON value, echoed unchanged (``null`` when the request could not be read far
+enough to find it); ``args`` may be left out when a command takes none. Lines are UTF-8,
+at most :data:`MAX_REQUEST_BYTES` long including the newline. The command table
+:data:`COMMANDS` says which arguments each command takes and which privilege it needs; the
+server checks both before the daemon's handler sees the request, and the daemon validates
+every value again (a client is never trusted). Text of this protocol for users:
+docs/operations.md, "Control socket".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+from hfmcd.errors import HfmcdError
+
+DEFAULT_SOCKET_PATH = "/run/hfmcd/control.sock"
+SOCKET_ENV = "HFMCD_SOCKET"
+MAX_REQUEST_BYTES = 64 * 1024
+
+
+class Privilege(IntEnum):
+    """What a peer may do; a command needs at least its declared privilege."""
+
+    NONE = 0    # neither root, the service user, nor in the socket's group
+    READ = 1    # status and parameters
+    WRITE = 2   # set parameters, change mode, reset faults, stop
+
+
+class ErrorCode:
+    """The ``error.code`` of a failed reply (strings on the wire)."""
+
+    BAD_REQUEST = "bad_request"              # not JSON, not an object, missing/extra fields
+    UNKNOWN_COMMAND = "unknown_command"
+    TOO_LARGE = "too_large"                  # line longer than MAX_REQUEST_BYTES; closes
+    PERMISSION_DENIED = "permission_denied"
+    REFUSED = "refused"                      # valid, but not now (moving, not STANDBY, ...)
+    INVALID_PARAM = "invalid_param"          # unknown parameter, wrong type, out of range
+    BUSY = "busy"                            # too many clients; closes
+    INTERNAL = "internal"                    # a bug in the daemon; the loop carries on
+
+    ALL = frozenset({BAD_REQUEST, UNKNOWN_COMMAND, TOO_LARGE, PERMISSION_DENIED, REFUSED,
+                     INVALID_PARAM, BUSY, INTERNAL})
+
+
+@dataclass(frozen=True, slots=True)
+class Arg:
+    """One argument of a command: its JSON types and whether it must be given."""
+
+    types: tuple[type, ...]
+    required: bool = True
+    what: str = ""  # how the types read in an error message
+
+    def accepts(self, value: Any) -> bool:
+        if isinstance(value, bool) and bool not in self.types:
+            return False  # JSON true is not a number here
+        return isinstance(value, self.types)
+
+
+_STR = Arg((str,), what="a string")
+_SCALAR = Arg((str, int, float, bool), what="a number, string or boolean")
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    name: str
+    privilege: Privilege
+    help: str
+    args: dict[str, Arg] = field(default_factory=dict)
+    open_args: bool = False  # arguments are the handler's to check (commands of later issues)
+
+
+COMMANDS: dict[str, Command] = {c.name: c for c in (
+    Command("status", Privilege.READ, "safety state, faults, assist mode, nodes, estimate, loop timing, record"),
+    Command("param.list", Privilege.READ, "every parameter with type, value, default, range, unit, description, when"),
+    Command("param.get", Privilege.READ, "one parameter", {"name": _STR}),
+    Command("param.diff", Privilege.READ, "parameters whose value differs from the default"),
+    Command("param.list_profiles", Privilege.READ, "names of the saved rider profiles"),
+    Command("param.set", Privilege.WRITE, "change one parameter at the next tick boundary",
+            {"name": _STR, "value": _SCALAR}),
+    Command("param.save", Privilege.WRITE, "persist the current parameters (atomic replace)"),
+    Command("param.save_profile", Privilege.WRITE, "save the current parameters as a rider profile",
+            {"name": _STR}),
+    Command("param.load_profile", Privilege.WRITE, "apply a saved rider profile", {"name": _STR}),
+    Command("mode", Privilege.WRITE, "select the assist mode", {"mode": _STR}),
+    Command("reset", Privilege.WRITE, "clear a latched fault (only at standstill)"),
+    Command("stop", Privilege.WRITE, "controlled stop, then the daemon exits"),
+    Command("calibrate", Privilege.WRITE, "sensor calibration (issue 7)", open_args=True),
+    Command("identify", Privilege.WRITE, "model identification run (issue 7)", open_args=True),
+)}
+
+_REQUEST_KEYS = frozenset({"id", "cmd", "args"})
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    id: Any
+    cmd: str
+    args: dict[str, Any]
+
+    @property
+    def command(self) -> Command:
+        return COMMANDS[self.cmd]
+
+
+class RequestRefused(HfmcdError, RuntimeError):
+    """A request that got an error reply.
+
+    The daemon's handler raises it to refuse (``code`` one of :class:`ErrorCode`); the
+    client raises it on receiving an error reply. ``data`` carries details (for
+    ``invalid_param``: name, value, allowed).
+    """
+
+    def __init__(self, code: str, message: str, data: dict[str, Any] | None = None,
+                 request_id: Any = None) -> None:
+        self.code = code
+        self.message = message
+        self.data = data or {}
+        self.request_id = request_id
+        super().__init__(f"{code}: {message}")
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+# built once: json.loads/json.dumps with options build a new decoder/encoder every call
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), ensure_ascii=False)
+
+
+def parse_request(line: bytes) -> Request:
+    """Parse and check one request line (without or with its newline).
+
+    Raises :class:`RequestRefused` with ``bad_request`` or ``unknown_command`` whose
+    message names what was wrong, and whose ``request_id`` is the id when it could be read.
+    """
+    try:
+        text = line.decode("utf-8")  # json.loads(bytes) would also take UTF-16 and UTF-32
+    except UnicodeDecodeError as exc:
+        raise RequestRefused(ErrorCode.BAD_REQUEST, f"request is not UTF-8: {exc.reason} at byte {exc.start}") from None
+    try:
+        obj = _DECODER.decode(text)
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
+        raise RequestRefused(ErrorCode.BAD_REQUEST, f"request is not valid JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise RequestRefused(ErrorCode.BAD_REQUEST, f"request must be a JSON object, not {_json_type(obj)}")
+    rid = obj.get("id")
+
+    def bad(code: str, message: str) -> RequestRefused:
+        return RequestRefused(code, message, request_id=rid)
+
+    extra = sorted(set(obj) - _REQUEST_KEYS)
+    if extra:
+        raise bad(ErrorCode.BAD_REQUEST, f"unknown field(s) {', '.join(map(repr, extra))} "
+                                         "(a request has id, cmd and args)")
+    cmd = obj.get("cmd")
+    if not isinstance(cmd, str):
+        raise bad(ErrorCode.BAD_REQUEST, "missing 'cmd' (a string)" if cmd is None
+                  else f"'cmd' must be a string, not {_json_type(cmd)}")
+    spec = COMMANDS.get(cmd)
+    if spec is None:
+        raise bad(ErrorCode.UNKNOWN_COMMAND, f"unknown command {cmd!r}{_suggest(cmd, COMMANDS)}; "
+                                             f"commands: {', '.join(COMMANDS)}")
+    args = obj.get("args", {})
+    if args is None:
+        args = {}
+    if not isinstance(args, dict):
+        raise bad(ErrorCode.BAD_REQUEST, f"'args' must be a JSON object, not {_json_type(args)}")
+    if not spec.open_args:
+        unknown = sorted(set(args) - set(spec.args))
+        if unknown:
+            expected = ", ".join(spec.args) or "none"
+            raise bad(ErrorCode.BAD_REQUEST, f"{cmd}: unknown argument(s) {', '.join(map(repr, unknown))} "
+                                             f"(expected: {expected})")
+        for name, arg in spec.args.items():
+            if name not in args:
+                if arg.required:
+                    raise bad(ErrorCode.BAD_REQUEST, f"{cmd}: missing argument {name!r} ({arg.what})")
+            elif not arg.accepts(args[name]):
+                raise bad(ErrorCode.BAD_REQUEST, f"{cmd}: argument {name!r} must be {arg.what}, "
+                                                 f"not {_json_type(args[name])}")
+    return Request(rid, cmd, args)
+
+
+def _json_type(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, (int, float)):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "an array"
+    return "an object"
+
+
+def _suggest(word: str, choices: Any) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def ok_reply(request_id: Any, result: Any) -> dict[str, Any]:
+    return {"id": request_id, "ok": True, "result": result}
+
+
+def error_reply(request_id: Any, code: str, message: str, data: dict[str, Any] | None = None) -> dict[str, Any]:
+    err: dict[str, Any] = {"code": code, "message": message}
+    if data:
+        err["data"] = data
+    return {"id": request_id, "ok": False, "error": err}
+
+
+class EncodedJSON(bytes):
+    """A result already encoded as JSON, spliced into the reply as it is.
+
+    Encoding a status of ~1 kB costs ~20 µs; a daemon answering many ``status`` requests
+    encodes it once per tick (``EncodedJSON.of(status)``) and returns the same bytes to
+    every client that asks in that tick.
+    """
+
+    __slots__ = ()
+
+    @classmethod
+    def of(cls, obj: Any) -> EncodedJSON:
+        return cls(encode_line(obj)[:-1])
+
+
+def encode_ok_reply(request_id: Any, result: Any) -> bytes:
+    """The line of a successful reply (``result`` may be EncodedJSON)."""
+    if isinstance(result, EncodedJSON):
+        return b'{"id":' + encode_line(request_id)[:-1] + b',"ok":true,"result":' + result + b"}\n"
+    return encode_line(ok_reply(request_id, result))
+
+
+def encode_line(obj: Any) -> bytes:
+    """One JSON line. Non-finite floats (not JSON) become null rather than breaking a
+    client's parser; anything not serialisable raises TypeError."""
+    try:
+        text = _ENCODER.encode(obj)
+    except ValueError:
+        text = _ENCODER.encode(_finite(obj))
+    return text.encode() + b"\n"
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    return v
+
+
+def encode_request(request_id: Any, cmd: str, args: dict[str, Any] | None = None) -> bytes:
+    req: dict[str, Any] = {"id": request_id, "cmd": cmd}
+    if args:
+        req["args"] = args
+    return encode_line(req)
+
+
+def decode_reply(line: bytes) -> dict[str, Any]:
+    """Parse one reply line; raises RequestRefused(bad_request) if it is not a reply."""
+    try:
+        obj = json.loads(line)
+    except ValueError as exc:
+        raise RequestRefused(ErrorCode.BAD_REQUEST, f"reply is not valid JSON: {exc}") from None
+    if not isinstance(obj, dict) or not isinstance(obj.get("ok"), bool):
+        raise RequestRefused(ErrorCode.BAD_REQUEST, f"not a reply: {line[:200]!r}")
+    if not obj["ok"]:
+        err = obj.get("error")
+        if not (isinstance(err, dict) and isinstance(err.get("code"), str)):
+            raise RequestRefused(ErrorCode.BAD_REQUEST, f"error reply without an error code: {line[:200]!r}")
+    return obj
