@@ -219,38 +219,38 @@ class Core:
             J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt,
             poles_rad_s=(-20.0 * slow, -30.0 * slow, -40.0 * slow))
         with _block("speed observer (appendix B)"):
-            self.speed = InstantaneousSpeedObserver(spd)
+            self.speed = _make(InstantaneousSpeedObserver, spd)
         with _block("gyro bias estimator"):
-            self.gyro_bias = GyroBiasEstimator(c.gyro_bias or GyroBiasConfig(dt=c.dt))
+            self.gyro_bias = _make(GyroBiasEstimator, c.gyro_bias or GyroBiasConfig(dt=c.dt))
         with _block("operational state observer (ch. 3)"):
-            self.observer = OperationalStateObserver(c.observer or ObserverConfig(chair=chair, dt=c.dt))
+            self.observer = _make(OperationalStateObserver, c.observer or ObserverConfig(chair=chair, dt=c.dt))
         with _block("sensorless assist (ch. 5)"):
             sens = c.sensorless or SensorlessAssistConfig.for_chair(chair, dt=c.dt)
-            self.sensorless = SensorlessAssist(sens)
+            self.sensorless = _make(SensorlessAssist, sens)
         with _block("reaction torque observer (fig. 5.7)"):
-            self.dob = DisturbanceObserver(**sens.observer_parameters())
+            self.dob = _make(DisturbanceObserver, *_dob_args(sens))
         with _block("situation classifier (§3.4.4)"):
-            self.situation = SituationClassifier(c.situation or SituationConfig(chair=chair, dt=c.dt))
+            self.situation = _make(SituationClassifier, c.situation or SituationConfig(chair=chair, dt=c.dt))
         with _block("feedforward assist (4.2)-(4.4)"):
-            self.feedforward = FeedforwardAssist(c.feedforward, c.dt)
+            self.feedforward = _make(FeedforwardAssist, c.feedforward, c.dt)
         with _block("tip-over protection (4.7)"):
-            self.tipover = TipOverProtection(c.tipover or TipOverConfig(
+            self.tipover = _make(TipOverProtection, c.tipover or TipOverConfig(
                 alpha_max=c.feedforward.alpha_max, phi0_rad=chair.phi0_rad))
         with _block("forward attenuation (fig. 4.5)"):
-            self.attenuation = ForwardAttenuation(
+            self.attenuation = _make(ForwardAttenuation,
                 c.attenuation or ForwardAttenuationConfig.from_chair(chair), c.dt)
         if c.lateral_type == "position":
             with _block("lateral rejection (4.9)-(4.13)"):
-                self.lateral = LateralPositionType(c.lateral_position or LateralPositionConfig.from_chair(chair), c.dt)
+                self.lateral = _make(LateralPositionType, c.lateral_position or LateralPositionConfig.from_chair(chair), c.dt)
         else:
             with _block("lateral rejection (4.9)-(4.13)"):
-                self.lateral = LateralForceType(c.lateral_force or LateralForceConfig.from_chair(chair), c.dt)
+                self.lateral = _make(LateralForceType, c.lateral_force or LateralForceConfig.from_chair(chair), c.dt)
         with _block("one-hand propulsion (ch. 6)"):
-            self.onehand = OneHandPropulsion(c.onehand or OneHandConfig(dt=c.dt))
+            self.onehand = _make(OneHandPropulsion, c.onehand or OneHandConfig(dt=c.dt))
         with _block("safety monitor"):
-            self.safety = SafetyMonitor(c.safety or SafetyConfig(dt_s=c.dt))
+            self.safety = _make(SafetyMonitor, c.safety or SafetyConfig(dt_s=c.dt))
         with _block("torque limiter"):
-            self.limiter = TorqueLimiter(c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
+            self.limiter = _make(TorqueLimiter, c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
         # gravity torque on both wheels per unit sin(slope): M_g of (5.16) for two wheels
         self._gravity_nm = 2.0 * sens.M_gravity_nm
 
@@ -410,6 +410,19 @@ class Core:
             new = self._reset_controllers(new, om_l, om_r)
         out = TickOutput(t.tick, out_l, out_r, decision.motor_mode, limited, estimate, contrib, decision)
         return new, out
+
+
+@lru_cache(maxsize=128)
+def _make(cls: type, *args: object):
+    """Blocks are immutable design objects: one per (class, config) is built and shared, so
+    a parameter changed at run time rebuilds (discretises, solves Riccati for) only the
+    blocks whose configuration it changed, at a tick boundary."""
+    return cls(*args)
+
+
+def _dob_args(sens: SensorlessAssistConfig) -> tuple:
+    p = sens.observer_parameters()
+    return (p["J_n"], p["B_n"], p["cutoff_rad_s"], p["dt"])
 
 
 @contextmanager
