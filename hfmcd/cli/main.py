@@ -28,6 +28,7 @@ SUBCOMMANDS = {
     "run": "hfmcd.cli.run",
     "sim": "hfmcd.cli.sim",
     "dbc": "hfmcd.cli.dbc",
+    "status": "hfmcd.cli.client_commands",   # also registers param, mode, reset, stop
 }
 
 

@@ -7,8 +7,10 @@ allows); otherwise on the configured bus in real time.
 Start-up: the safety state machine starts in STANDBY and only arms once every required node
 has been fresh for ``safety.startup_s``; commands start at zero and the assist scale ramps.
 Shutdown (SIGTERM, SIGINT, ``--duration`` or the end of a simulated scenario): the operator
-stop is raised so the assist ramps out (SAFE_STOP), then both motors get DISABLED commands,
-the record is finished and the daemon exits 0. A crash anywhere leaves the motors to their
+stop is raised and held, so a chair that is being assisted gets a controlled stop
+(SAFE_STOP: no assist torque, the motors damp) which runs until the chair is at rest
+(STANDBY) or for at most ``SHUTDOWN_MAX_S``; then both motors get DISABLED commands, the
+record is finished and the daemon exits 0 (docs/safety.md, ISO 7176-14 8.7). A crash anywhere leaves the motors to their
 own command watchdog (100 ms), which is what the watchdog is for.
 """
 
@@ -28,16 +30,21 @@ from hfmcd.core import build_core
 from hfmcd.errors import ConfigError
 from hfmcd.params.mapping import core_config
 from hfmcd.params.schema import ParamSet
-from hfmcd.protocol import Codec, Side, TorqueCommand, bus_load
+from hfmcd.protocol import Codec, bus_load
 from hfmcd.record import Recorder, RecorderConfig, standard_metadata
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
-from hfmcd.types import AssistMode, MotorMode
+from hfmcd.sim.scenarios import Scenario
+from hfmcd.types import AssistMode, SafetyState
 
 log = logging.getLogger("hfmcd.daemon")
 
-SHUTDOWN_RAMP_S = 1.0   # longest wait for the assist to ramp out before DISABLED is sent
+# Longest controlled stop before DISABLED is sent: SAFE_STOP's damping holds the chair on a
+# slope while it comes to rest; systemd's TimeoutStopSec (10 s) must leave time after it to
+# finish the record.
+SHUTDOWN_MAX_S = 5.0
+_ARMED = (SafetyState.ACTIVE, SafetyState.DEGRADED, SafetyState.SAFE_STOP)
 
 
 @dataclass
@@ -46,11 +53,12 @@ class DaemonOptions:
     bus: BusConfig = field(default_factory=BusConfig)
     record_dir: str | None = None
     duration_s: float | None = None
-    sim_scenario: str | None = None
+    sim_scenario: str | Scenario | None = None    # a name, or a Scenario built by a test
     seed: int | None = None
     mode: AssistMode | None = None
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     socket_path: str | None = None
+    shutdown_max_s: float = SHUTDOWN_MAX_S      # longest controlled stop before DISABLED
 
 
 @dataclass
@@ -66,7 +74,10 @@ class RunSummary:
     record_path: str | None = None
     record_dropped: int = 0
     record_fault: str | None = None
+    record_written: int = 0
     final_state: str = ""
+    shutdown_s: float = 0.0          # the controlled stop before DISABLED was sent
+    shutdown_state: str = ""         # the safety state when DISABLED was sent
 
     def text(self) -> str:
         t = self.timing
@@ -77,6 +88,9 @@ class RunSummary:
             f"({self.peak_speed_m_s * 3.6:.1f} km/h), peak pitch {math.degrees(self.peak_pitch_rad):.1f}°",
             f"safety: {len(self.safety_events)} transitions, final state {self.final_state}",
         ]
+        if self.shutdown_state:
+            lines.append(f"shutdown: controlled stop for {self.shutdown_s:.2f} s, then DISABLED "
+                         f"sent in {self.shutdown_state}")
         lines += [f"  {e}" for e in self.safety_events[:12]]
         if len(self.safety_events) > 12:
             lines.append(f"  … {len(self.safety_events) - 12} more")
@@ -86,7 +100,8 @@ class RunSummary:
                 f"max {t['period_error_max_us']:.0f} µs; compute mean {t['compute_mean_us']:.0f} µs; "
                 f"overruns {t['overruns']} (most in a row {t['max_consecutive_overruns']})")
         if self.record_path:
-            lines.append(f"record: {self.record_path} ({self.record_dropped} records dropped)"
+            lines.append(f"record: {self.record_path} ({self.record_written} records written, "
+                         f"{self.record_dropped} dropped)"
                          + (f", fault: {self.record_fault}" if self.record_fault else ""))
         else:
             lines.append("record: off")
@@ -102,7 +117,7 @@ def check_rate(rate_hz: float, bitrate: int, codec: Codec) -> None:
 
 
 def default_mode(params: ParamSet, scenario: str | None) -> AssistMode:
-    if scenario == "one-hand":
+    if scenario is not None and scenario.startswith("one-hand"):
         return AssistMode.ONE_HAND
     mode = AssistMode(params["assist.default_mode"])
     if scenario is not None and mode == AssistMode.OFF:
@@ -146,20 +161,24 @@ class Session:
         core = build_core(cfg)
         warm_up(core)
         sim = opt.sim_scenario is not None
+        scen = opt.sim_scenario
+        if isinstance(scen, str):
+            from hfmcd.sim.scenarios import scenario as get_scenario
+            scen = get_scenario(scen)
+        self.scenario_name = scen.name if scen is not None else None
         self.recorder = None
         self.chair = None
         self.port = None
         try:
             if opt.record_dir:
                 meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict())
-                meta["run"] = {"version": __version__, "scenario": opt.sim_scenario or "",
+                meta["run"] = {"version": __version__, "scenario": self.scenario_name or "",
                                "interface": "virtual" if sim else opt.bus.interface}
                 self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir), meta)
             if sim:
                 from hfmcd.runtime.simworld import SimulatedChair
-                from hfmcd.sim.scenarios import scenario as get_scenario
 
-                scen = get_scenario(opt.sim_scenario)
+                assert scen is not None
                 self.clock = SimulatedClock()
                 channel = f"hfmcd-sim-{os.getpid()}-{id(self.clock)}"
                 bus_cfg = BusConfig(interface="virtual", channel=channel, kernel_timestamps=False)
@@ -179,7 +198,7 @@ class Session:
             rx_budget=rx_budget(params["bus.bitrate"], 1.0 / rate),
             overrun_fraction=params["loop.overrun_fraction"],
             between=self.chair.advance if self.chair else None)
-        self.loop.set_mode(opt.mode if opt.mode is not None else default_mode(params, opt.sim_scenario))
+        self.loop.set_mode(opt.mode if opt.mode is not None else default_mode(params, self.scenario_name))
         self.summary = RunSummary()
 
     def step(self):
@@ -206,15 +225,22 @@ class Session:
         self.shutdown()
 
     def shutdown(self) -> None:
-        """Controlled stop: the assist ramps out (SAFE_STOP), then both motors DISABLED."""
+        """Controlled stop, then both motors DISABLED: the operator stop is held, SAFE_STOP
+        runs until the chair is at rest and the state machine is back in STANDBY (or FAULT,
+        ESTOP: already no torque), for at most SHUTDOWN_MAX_S."""
         loop = self.loop
         loop.request_stop()
-        for _ in range(round(SHUTDOWN_RAMP_S * self.rate_hz)):
+        start = loop.tick
+        for _ in range(round(self.options.shutdown_max_s * self.rate_hz)):
             out = self.step()
-            if out.motor_mode != MotorMode.TORQUE or (out.torque_l_nm == 0 and out.torque_r_nm == 0):
+            if out.safety.state not in _ARMED:
                 break
-        for side in (Side.L, Side.R):
-            self.port.send(self.codec.encode(TorqueCommand(side, 0.0, MotorMode.DISABLED)))
+        summary = self.summary
+        summary.shutdown_s = (loop.tick - start) * self.period_ns * 1e-9
+        summary.shutdown_state = loop.safety_state.name
+        loop.disable_motors()
+        if self.chair is not None:
+            self.chair.step()      # the simulated motors take the DISABLED commands
 
     def close(self) -> RunSummary:
         summary = self.summary if hasattr(self, "summary") else RunSummary()
@@ -236,6 +262,7 @@ class Session:
             summary.record_path = st.current_path or path
             summary.record_dropped = st.dropped
             summary.record_fault = st.fault or st.last_fault
+            summary.record_written = st.written
             self.recorder = None
         return summary
 

@@ -63,6 +63,8 @@ class LoopCounters:
     ticks: int = 0
     tx_failures: int = 0
     safety_transitions: int = 0
+    safety_records: int = 0      # `/safety` messages: transitions and changes of the fault set
+    record_refused: int = 0      # ticks whose batch the recorder dropped or refused (it counts per record)
 
 
 def command_record(out: TickOutput) -> dict[str, Any]:
@@ -76,6 +78,13 @@ def state_record(out: TickOutput) -> dict[str, Any]:
     e["situation"] = out.estimate.situation.name
     e["tick"] = out.tick
     return e
+
+
+def safety_key(out: TickOutput) -> tuple[Any, ...]:
+    """What makes a `/safety` message worth writing: the state and the set of active rows
+    (not their reason text, whose numbers change every period)."""
+    d = out.safety
+    return (d.state, d.fault_code, tuple((f.code, f.action, f.latched) for f in d.active_faults))
 
 
 def safety_record(out: TickOutput) -> dict[str, Any]:
@@ -116,6 +125,7 @@ class ControlLoop:
         self._status_every = max(1, round(STATUS_EVERY_S * 1e9 / period_ns))
         self._loop_every = max(1, round(LOOP_RECORD_EVERY_S * 1e9 / period_ns))
         self._t0: int | None = None
+        self._safety_key: tuple[Any, ...] | None = None
         self.stall_ns = 0            # tests: compute time to add to the next tick (CPU starvation)
         self.on_tick: Callable[[ControlLoop], None] | None = None   # control socket, notifier
 
@@ -141,6 +151,10 @@ class ControlLoop:
         expected = (self.cycle - 1) & 0xFF
         for f in self.port.drain(self.rx_budget):
             if f.is_error:
+                # the port already folded it into bus_state; keep it in the record
+                if self.record_can:
+                    records.append((ch.CAN_RX, f.t_ns, {"arbitration_id": f.arbitration_id,
+                                                        "data": f.data, "is_error": True}))
                 continue
             status = self.builder.add(f.t_ns, f.arbitration_id, f.data, expected)
             if self.record_can:
@@ -162,13 +176,20 @@ class ControlLoop:
         records.append((ch.TICK, start, ti))
         records.append((ch.COMMAND, start, command_record(out)))
         records.append((ch.STATE, start, state_record(out)))
-        if out.safety.transition or self.tick == 0:
+        key = safety_key(out)
+        if key != self._safety_key or out.safety.transition:
+            # every transition, and every change of the active rows within a state (a second
+            # fault joining a stop), with its reason
+            self._safety_key = key
             records.append((ch.SAFETY, start, safety_record(out)))
-            self.counters.safety_transitions += out.safety.transition
-            log.info("safety %s: %s", out.safety.state.name, out.safety.reason)
+            self.counters.safety_records += 1
+            if out.safety.transition:
+                self.counters.safety_transitions += 1
+                log.info("safety %s: %s", out.safety.state.name, out.safety.reason)
         if self.tick % self._loop_every == 0:
             records.append((ch.LOOP, start, asdict(self.timing.snapshot())))
-        self.recorder.write_batch(records)
+        if not self.recorder.write_batch(records):
+            self.counters.record_refused += 1
         # reset and stop requests are edges: consumed once seen by the core
         if self.request.reset:
             self.request = OperatorRequest(self.request.assist_mode, False, self.request.stop)
@@ -187,6 +208,17 @@ class ControlLoop:
         if self.between is not None:
             self.between(self.tick)
         return out
+
+    def disable_motors(self) -> None:
+        """The last frames of a run: DISABLED to both motors (recorded on `/can/tx`), and the
+        final `/loop` statistics. No SYNC follows: the nodes' watchdogs take it from here."""
+        records: list[tuple[str, int, Any]] = []
+        now = self.clock.now_ns()
+        for side in (Side.L, Side.R):
+            self._send(TorqueCommand(side, 0.0, MotorMode.DISABLED), records, now)
+        records.append((ch.LOOP, now, asdict(self.timing.snapshot())))
+        if not self.recorder.write_batch(records):
+            self.counters.record_refused += 1
 
     def sleep_to_next(self) -> None:
         assert self._t0 is not None
