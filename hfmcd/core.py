@@ -21,8 +21,9 @@ Wheel speeds. The hub motors' encoders measure the wheel against the frame
 ground speed used by the per-wheel blocks is ω_i = ω̂_enc,i − φ̇̂.
 
 Tip-over protection (4.7) gives an assist ratio α ∈ [0, α_max]; the core applies it as the
-factor α/α_max on every assist contribution (feedforward, sensorless, one-hand), not on
-the lateral and attenuation feedback, which stabilise rather than propel.
+factor α/α_max on every forward contribution (feedforward, sensorless, one-hand and the
+forward attenuation, which pushes uphill on a slope), not on the lateral feedback, whose
+torques sum to zero and do not pitch the body.
 """
 
 from __future__ import annotations
@@ -79,6 +80,7 @@ from hfmcd.types import (
 )
 
 LATERAL_TYPES = ("none", "force", "position")
+_ATTENUATED = frozenset({AssistMode.CONVENTIONAL, AssistMode.ONE_HAND})  # modes running fig. 4.5
 
 
 @dataclass(frozen=True)
@@ -276,13 +278,21 @@ class Core:
             last_limited=False, mode=AssistMode.OFF,
         )
 
-    def _reset_controllers(self, s: CoreState, omega_l: float, omega_r: float) -> CoreState:
+    def _reset_controllers(self, s: CoreState, theta_dot: float, omega_l: float, omega_r: float,
+                           heading: float) -> CoreState:
         """Controller states start afresh when the assist mode changes or assist resumes,
-        so that no filter carries a torque from a different situation (bumpless start)."""
+        so that no filter carries a torque from a different situation. Each starts where
+        the chair is (its nominal models at the present speeds and heading): bumpless, so
+        switching mode while rolling does not brake the chair."""
+        rate_diff = omega_r - omega_l
+        if isinstance(self.lateral, LateralPositionType):
+            lateral = self.lateral.initial_state(rate_diff, heading)
+        else:
+            lateral = self.lateral.initial_state(rate_diff)
         return s._replace(
             feedforward=self.feedforward.initial_state(),
-            attenuation=self.attenuation.initial_state(),
-            lateral=self.lateral.initial_state(),
+            attenuation=self.attenuation.initial_state(theta_dot),
+            lateral=lateral,
             sensorless_l=self.sensorless.initial_state(omega_l),
             sensorless_r=self.sensorless.initial_state(omega_r),
             onehand=self.onehand.initial_state(),
@@ -342,14 +352,24 @@ class Core:
         # 2. control -------------------------------------------------------------------
         mode = t.request.assist_mode
         if mode != s.mode:
-            s = self._reset_controllers(s, om_l, om_r)
+            if s.mode == AssistMode.OFF or mode == AssistMode.OFF:
+                s = self._reset_controllers(s, est.theta_dot_rad_s, om_l, om_r, heading)
+            else:
+                # the attenuation and lateral feedback run in every assisting mode: they
+                # carry on untouched, so the switch does not change the torque they hold
+                s = s._replace(feedforward=self.feedforward.initial_state(),
+                               sensorless_l=self.sensorless.initial_state(om_l),
+                               sensorless_r=self.sensorless.initial_state(om_r),
+                               onehand=self.onehand.initial_state())
+                if (mode in _ATTENUATED) != (s.mode in _ATTENUATED):
+                    s = s._replace(attenuation=self.attenuation.initial_state(est.theta_dot_rad_s))
         tip = self.tipover.assist_ratio(est.phi_rad, phi_dot)
         tip_factor = (tip.alpha / self.tipover.config.alpha_max) if self.config.tipover_enabled else 1.0
 
         ff_state, att_state, lat_state = s.feedforward, s.attenuation, s.lateral
         sl_l, sl_r, oh_state = s.sensorless_l, s.sensorless_r, s.onehand
         ff_l = ff_r = sl_tl = sl_tr = oh_l = oh_r = at_l = at_r = la_l = la_r = 0.0
-        if mode == AssistMode.CONVENTIONAL or mode == AssistMode.ONE_HAND:
+        if mode in _ATTENUATED:
             in_l, in_r = rim_l, rim_r
             if mode == AssistMode.ONE_HAND:
                 oh_state, oh = self.onehand.step(s.onehand, rim_l, rim_r, est.theta_dot_rad_s)
@@ -360,7 +380,9 @@ class Core:
             if self.config.attenuation_enabled:
                 known = rim_l + rim_r + ff_l + ff_r + oh_l + oh_r
                 att_state, att = self.attenuation.step(s.attenuation, known, est.theta_dot_rad_s)
-                at_l, at_r = att.torque_l_nm, att.torque_r_nm
+                # scaled by the tip-over factor too: on a slope it pushes uphill, which
+                # pitches the body nose-up like any forward torque (4.6)
+                at_l, at_r = att.torque_l_nm * tip_factor, att.torque_r_nm * tip_factor
         elif mode == AssistMode.SENSORLESS:
             sl_l, o_l = self.sensorless.step(s.sensorless_l, d_l, om_l, 0.0, slope)
             sl_r, o_r = self.sensorless.step(s.sensorless_r, d_r, om_r, 0.0, slope)
@@ -407,7 +429,7 @@ class Core:
             stale, out_l, out_r, lateral_applied, limited, mode)
         if not torque_mode and decision.state != SafetyState.SAFE_STOP:
             # no assist is acting: controller filters must not integrate a torque nobody applies
-            new = self._reset_controllers(new, om_l, om_r)
+            new = self._reset_controllers(new, est.theta_dot_rad_s, om_l, om_r, heading)
         out = TickOutput(t.tick, out_l, out_r, decision.motor_mode, limited, estimate, contrib, decision)
         return new, out
 

@@ -28,8 +28,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.signal
 
-from hfmcd.control import SensorlessAssist, SensorlessAssistConfig
-from hfmcd.control.metrics import assist_metrics, is_stable
+from hfmcd.control import SensorlessAssist
+from hfmcd.control.metrics import assist_metrics, closed_loop_tf, is_stable
 from hfmcd.core import CoreConfig, build_core
 from hfmcd.errors import ParameterError
 from hfmcd.estimation import DisturbanceObserver, Situation
@@ -41,7 +41,7 @@ from hfmcd.sim.rider import (HandsOff, OneHandStrokes, Overlay, PushStrokes, Rid
 from hfmcd.sim.scenarios import Course, Scenario, Segment, level_course
 from hfmcd.sim.sensors import SensorParameters
 from hfmcd.sim.simulation import ChairSimulation
-from hfmcd.types import GRAVITY_M_S2, AssistMode, SafetyState, TickInput
+from hfmcd.types import GRAVITY_M_S2, AssistMode, OperatorRequest, SafetyState, TickInput
 
 #: Rider seated, hands off, level ground before any experiment: start-up (1 s) plus the
 #: assist's soft start (0.5 s).
@@ -102,6 +102,16 @@ def gyro_fault(dt: float, *, impulse: tuple[float, float, float] | None = None,
     def hook(tick: int, ti: TickInput) -> TickInput:
         e = added(tick * dt)
         return ti if e == 0.0 else dataclasses.replace(ti, pitch_rate_rad_s=ti.pitch_rate_rad_s + e)
+
+    return hook
+
+
+def switch_mode(dt: float, at_s: float, mode: AssistMode) -> TickHook:
+    """A tick hook: the operator selects ``mode`` at ``at_s`` (and keeps it)."""
+    request = OperatorRequest(assist_mode=mode)
+
+    def hook(tick: int, ti: TickInput) -> TickInput:
+        return dataclasses.replace(ti, request=request) if tick * dt >= at_s else ti
 
     return hook
 
@@ -390,6 +400,31 @@ def rollback(tr: Trace, attenuation: bool = True, window_s: float = 8.0) -> Roll
                     ever(tr, SafetyState.SAFE_STOP))
 
 
+class ModeSwitch(NamedTuple):
+    """The operator switches CONVENTIONAL → ONE_HAND while the chair coasts, hands off."""
+
+    speed_m_s: float               # at the switch
+    torque_before_nm: float        # both wheels, mean over the 0.1 s before
+    largest_change_nm: float       # largest |τ − torque_before| in the 0.5 s after
+    speed_lost_m_s: float          # speed at the switch less speed 0.5 s later
+
+
+def mode_switch(at_s: float = 5.0) -> ModeSwitch:
+    """Two strokes on level ground, coasting at ~0.8 m/s, the switch at ``at_s``."""
+    cfg = config()
+    sc = Scenario("mode-switch", at_s + 1.0, level_course(),
+                  after_startup(light_strokes(8.0, 2.0)), seed=3)
+    tr = run(sc, cfg, AssistMode.CONVENTIONAL,
+             tick_hook=switch_mode(cfg.dt, at_s, AssistMode.ONE_HAND))
+    total = tr.torque_l + tr.torque_r
+    k = int(np.searchsorted(tr.t, at_s))
+    before = float(total[window(tr, at_s - 0.1, at_s)].mean())
+    after = window(tr, at_s, at_s + 0.5)
+    k1 = int(np.searchsorted(tr.t, at_s + 0.5))
+    return ModeSwitch(float(tr.v_true[k]), before, float(np.abs(total[after] - before).max()),
+                      float(tr.v_true[k] - tr.v_true[k1]))
+
+
 class TipOver(NamedTuple):
     """A hard push on a 1:20 ramp with and without tip-over protection (fig. 4.11)."""
 
@@ -514,8 +549,7 @@ class StoppingForce(NamedTuple):
     door_ratio_formula: float      # B_M (B + A)/(B (B_M + A))
 
 
-def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0,
-                   push_nm: float = -0.1) -> StoppingForce:
+def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0) -> StoppingForce:
     """Run v_ref to a free speed ω₀ = A v_ref/(B + A), then a steady rider torque h; the
     loop is linear, so ω = ω₀ + K' h and the torque that stops the wheel is −ω₀/K'.
 
@@ -523,8 +557,10 @@ def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0,
     J/(B + A) for ω₀, τ_l = J_M/B_M for K'; the push lasts 8 τ_l (the slow mode's
     coefficient in (5.9) is about −1, so e⁻⁸ = 3e-4 of K' h is left: three digits). Table
     5.1's τ_l is 192 s on the chair, so a design with τ_l > 20 s runs at 100 Hz (the
-    observer's ω_c T = 0.5, the bound it allows). ``push_nm`` is per rim, small, so that the
-    wheel keeps its direction.
+    observer's ω_c T = 0.5, the bound it allows). The push (per rim) is 30 % of the
+    stopping torque the formulas predict: the wheel keeps its direction (a push along the
+    motion would fade with the hand's speed) and v_imp stays inside its clamp, so the loop
+    stays linear; its size does not enter the result.
     """
     changes = sensorless_design(design)
     s = config(changes).sensorless
@@ -532,6 +568,8 @@ def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0,
     tau_l = s.J_M / s.B_M
     if tau_l > 20.0:
         s = dataclasses.replace(s, dt=0.01)
+    m = assist_metrics(J, B, s.J_M, s.B_M, s.A)
+    push_nm = -0.3 * s.A * v_ref_rad_s / (B + s.A) / m.K_prime
     t_ref = 10.0 * J / (B + s.A) + 1.0
     t_push = t_ref + 8.0 * tau_l
     sc = Scenario("door", t_push, level_course(),
@@ -540,7 +578,7 @@ def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0,
     dob = DisturbanceObserver(**s.observer_parameters())
     assist = SensorlessAssist(s)
     sim = ChairSimulation(sc, plant_params=LINEAR_PLANT, dt=s.dt,
-                          substeps=max(2, math.ceil(s.dt / 0.001)))
+                          substeps=max(2, math.ceil(s.dt / 0.0025)))
     st = [(dob.initial_state(), assist.initial_state()) for _ in range(2)]
     tq = [0.0, 0.0]
     omega0 = math.nan
@@ -559,7 +597,6 @@ def stopping_force(design: str = "default", v_ref_rad_s: float = 2.0,
         sim.step(tq[0], tq[1])
     k_prime = (sim.state.theta_dot_rad_s - omega0) / push_nm
     stop = omega0 / k_prime              # |h| that brings ω to 0
-    m = assist_metrics(J, B, s.J_M, s.B_M, s.A)
     return StoppingForce(design, stop / v_ref_rad_s, m.stopping_force_ratio,
                          stop / (B * omega0), m.door_ratio)
 
@@ -572,17 +609,29 @@ class JerkPeak(NamedTuple):
     assisted: float                # measured on the simulator, SENSORLESS through the core
     unassisted: float              # the same push with the motors off
     model_5_8: float               # (5.8) driven by the same push (ideal observer)
+    model_observer: float          # the loop with the observer's filter ω_c/(s + ω_c)
     amplifier: float               # K'/(τ_b' s + 1): the same DC gain, no jerk shaping
 
 
+JERK_SMOOTHING = 25     # samples (50 ms) of moving average before differentiating twice
+
+
 def _jerk_peak(t: np.ndarray, omega: np.ndarray, torque: float) -> float:
-    jerk = np.gradient(np.gradient(omega, t), t)
+    """Peak |d²ω/dt²| per N·m. The same 50 ms moving average is applied to the measured
+    and to the model responses: the commands carry sensor noise (A times the speed
+    estimate's), which a double difference at 2 ms would turn into the peak; 50 ms is a
+    quarter of the push's rise, so it lowers the peak equally for all."""
+    k = np.ones(JERK_SMOOTHING) / JERK_SMOOTHING
+    smooth = np.convolve(omega, k, mode="valid")
+    ts = np.convolve(t, k, mode="valid")
+    jerk = np.gradient(np.gradient(smooth, ts), ts)
     return float(np.max(np.abs(jerk))) / abs(torque)
 
 
-def jerk_step(design: str = "default", push_nm: float = 10.0, rise_s: float = 0.2
+def jerk_step(design: str = "default", push_nm: float = 4.0, rise_s: float = 0.1
               ) -> JerkPeak:
-    """A steady 10 N·m push per rim rising over ``rise_s`` on the linear plant, SENSORLESS.
+    """A steady push per rim (4 N·m: the assisted total stays below the casters' lift) rising
+    over ``rise_s`` (0.1 s, near the step of (5.10)–(5.11)) on the linear plant, SENSORLESS.
 
     The references are the continuous models driven by the same rider torque (the
     truth's), evaluated at the same samples (scipy.signal.lsim): (5.8); the amplifier
@@ -601,11 +650,12 @@ def jerk_step(design: str = "default", push_nm: float = 10.0, rise_s: float = 0.
     w = tr.t >= HOLD_S - 0.1
     t = tr.t[w]
     u = tr.rider_l[w]
-    models = (([s.J_M, s.B_M + s.A], np.polymul([J, B + s.A], [s.J_M, s.B_M])),
+    models = (closed_loop_tf(J, B, s.J_M, s.B_M, s.A),
+              closed_loop_tf(J, B, s.J_M, s.B_M, s.A, s.J_n, s.B_n, s.dob_cutoff_rad_s),
               ([m.K_prime], [m.tau_b_prime_s, 1.0]))
     ref = [_jerk_peak(t, scipy.signal.lsim((n, d), u, t - t[0])[1], push_nm) for n, d in models]
     meas = [_jerk_peak(t, x.w_l_true[w], push_nm) for x in runs]
-    return JerkPeak(design, rise_s, meas[0], meas[1], ref[0], ref[1])
+    return JerkPeak(design, rise_s, meas[0], meas[1], *ref)
 
 
 class ModellingError(NamedTuple):
@@ -615,9 +665,9 @@ class ModellingError(NamedTuple):
     B_n: float
     refused: str                   # the ParameterError's message, "" when built
     stable_model: bool             # the third-order loop with the observer filter, real J, B
+    damping_ratio: float           # of its least damped pole (1: all poles real; < 0 unstable)
     peak_m_s: float                # the strokes of SensorlessStrokes, SENSORLESS
-    mean_m_s: float
-    rest_m_s: float                # |v| 3 s after the last stroke
+    mean_m_s: float                # over the strokes: the assist
 
 
 def modelling_error(J_n_ratio: float, B_n_ratio: float) -> ModellingError:
@@ -625,17 +675,19 @@ def modelling_error(J_n_ratio: float, B_n_ratio: float) -> ModellingError:
     base = config().sensorless
     J, B = base.J_real_min, base.B_real_min
     J_n, B_n = J_n_ratio * J, B_n_ratio * B
-    stable = is_stable(J, B, base.J_M, base.B_M, base.A, J_n, B_n,
-                       dob_cutoff_rad_s=base.dob_cutoff_rad_s)
+    wc = base.dob_cutoff_rad_s
+    stable = is_stable(J, B, base.J_M, base.B_M, base.A, J_n, B_n, dob_cutoff_rad_s=wc)
+    poles = np.roots(closed_loop_tf(J, B, base.J_M, base.B_M, base.A, J_n, B_n, wc)[1])
+    zeta = float(min(-p.real / abs(p) for p in poles))
     changes = {"sensorless.J_n": J_n, "sensorless.B_n": B_n}
     try:
         config(changes)
     except ParameterError as exc:
-        return ModellingError(J_n, B_n, str(exc), stable, math.nan, math.nan, math.nan)
+        return ModellingError(J_n, B_n, str(exc), stable, zeta, math.nan, math.nan)
     tr = _sensorless_strokes_trace(changes, True)
     w = window(tr, HOLD_S, HOLD_S + 5.0)
-    return ModellingError(J_n, B_n, "", stable, float(tr.v_true.max()),
-                          float(tr.v_true[w].mean()), float(abs(tr.v_true[-1])))
+    return ModellingError(J_n, B_n, "", stable, zeta, float(tr.v_true.max()),
+                          float(tr.v_true[w].mean()))
 
 
 # ===================================================== chapter 6: one-hand propulsion
@@ -655,15 +707,14 @@ STRAIGHT_S = (9.0, 17.0)          # pattern time of the jab strokes
 
 
 def one_hand_scenario() -> Scenario:
-    """Right hand only. Two slow strokes (rate peak 4.7 N·m/s, far below τ̇_0 = 20 N·m/s:
-    K stays 0, only the right wheel is assisted, the chair turns left); a braking grip on
-    the right rim stops the turn; strokes with a torque-rate jab (≈ 314 N·m/s: K latches
-    at 1) drive straight."""
+    """Right hand only. One slow stroke (2 N·m, rate peak 3.1 N·m/s, far below τ̇_0 =
+    20 N·m/s of (6.1): K stays 0, only the right wheel is assisted, the chair turns left);
+    a braking grip on the right rim (rate peak 12.6 N·m/s) ends the turn near 90° (fig.
+    6.8); strokes with a torque-rate jab (≈ 314 N·m/s: K latches at 1) drive straight."""
     pattern = Overlay((
-        OneHandStrokes(side="right", peak_nm=3.0, rise_s=1.0, fall_s=0.5, recovery_s=1.5,
-                       stop_s=TURN_END_S - 1.0),
+        OneHandStrokes(side="right", peak_nm=2.0, rise_s=1.0, fall_s=0.5, stop_s=1.0),
         Sequence(((0.0, HandsOff()),
-                  (TURN_END_S, PushStrokes(peak_nm=4.0, push_s=1.5, recovery_s=0.0,
+                  (TURN_END_S, PushStrokes(peak_nm=6.0, push_s=1.5, recovery_s=0.0,
                                            lean_rad=0.0, stop_s=1.5, braking=True,
                                            left_gain=0.0)))),
         OneHandStrokes(side="right", peak_nm=5.0, rise_s=0.4, fall_s=0.4, recovery_s=0.7,
