@@ -36,6 +36,8 @@ from hfmcd.errors import ConfigError, ParameterError
 from hfmcd.params.schema import ParamSet, Schema
 
 DEFAULT_CONFIG_PATH = "/etc/hfmcd/hfmcd.yaml"
+SAVED_PARAMS_NAME = "params.yaml"   # in the state directory: what `param save` wrote
+PROFILES_DIR_NAME = "profiles"      # in the state directory: the rider profiles
 PROFILE_SUFFIX = ".yaml"
 _PROFILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 PROFILE_NAME_RULE = "1 to 64 letters, digits, '-' or '_', starting with a letter or digit"
@@ -85,6 +87,26 @@ def load_config(path: str | os.PathLike[str], schema: Schema, *, base: ParamSet 
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read configuration file {p}: {exc}") from None
     return load_config_text(text, schema, base=base, origin=p)
+
+
+def load_run_params(config_path: str | os.PathLike[str] | None, state_dir: str | os.PathLike[str] | None,
+                    schema: Schema) -> tuple[ParamSet, ParamSet]:
+    """What ``hfmcd run`` starts with: ``(configured, params)``.
+
+    ``configured``: the defaults with the configuration file on top (``config_path``; None:
+    :data:`DEFAULT_CONFIG_PATH`, which may be absent). ``params``: ``configured`` with
+    ``state_dir``/params.yaml on top (what ``param save`` wrote; may be absent). The daemon
+    keeps ``configured`` as the reference of the next ``param save``, so that file always
+    holds everything tuned at run time, not only what changed since the last start.
+    Any problem in either file raises ConfigError (``hfmcd run`` exits 78).
+    """
+    if config_path is None:
+        configured = load_config(DEFAULT_CONFIG_PATH, schema, missing_ok=True)
+    else:
+        configured = load_config(config_path, schema)
+    if state_dir is None:
+        return configured, configured
+    return configured, load_config(Path(state_dir) / SAVED_PARAMS_NAME, schema, base=configured, missing_ok=True)
 
 
 def load_config_text(text: str, schema: Schema, *, base: ParamSet | None = None,
