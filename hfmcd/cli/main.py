@@ -8,9 +8,16 @@ Each module in SUBCOMMANDS defines ``register(subparsers)``, which adds its pars
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
+import os
+
+# Before numpy loads: a multi-threaded BLAS makes the small matrix work of a parameter change
+# (discretisation, Riccati) 20x slower on a loaded 2-core machine, and a daemon wants no
+# helper threads beside its loop.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
 from collections.abc import Sequence
 
 from hfmcd import __version__

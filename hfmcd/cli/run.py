@@ -32,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="assist mode at start (default: assist.default_mode; with --sim conventional, "
                         "one_hand for the one-hand scenario)")
     p.add_argument("--seed", type=int, help="seed of the simulated chair's noise")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --sim: run in real time (the loop's clock, timing and real-time setup "
+                        "as on the chair) instead of as fast as the CPU allows")
     p.add_argument("-v", "--verbose", action="store_true", help="log every safety transition")
     p.set_defaults(func=main)
 
@@ -70,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
         gc_freeze=params["realtime.gc_freeze"])
     opt = DaemonOptions(realtime=rt,
         params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
-        sim_scenario=args.sim, seed=args.seed,
+        sim_scenario=args.sim, seed=args.seed, sim_realtime=args.realtime,
         mode=AssistMode[args.mode.upper()] if args.mode else None,
         socket_path=args.socket or os.environ.get("HFMCD_SOCKET") or DEFAULT_SOCKET,
     )

@@ -229,15 +229,19 @@ def run_scenario(args: argparse.Namespace) -> int:
     old = {sig: signal.signal(sig, lambda n, _f: stopped.append(n)) for sig in (signal.SIGTERM, signal.SIGINT)}
     print(f"hfmcd sim: scenario {scen.name} ({scen.duration_s:g} s of chair time at {rate:g} Hz SYNC) "
           f"on {config.interface}:{config.channel}", file=sys.stderr)
+    wall0, cpu0 = time.monotonic(), time.process_time()
     try:
         chair.serve(args.duration, lambda: bool(stopped))
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+        wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         truth = chair.sim.truth()
         print(f"hfmcd sim: {chair.syncs} SYNCs answered, {chair.sim.t_s:.2f} s of chair time, "
               f"distance {truth.distance_m:.2f} m, heading {truth.heading_rad:.3f} rad, "
               f"{chair.sent} frames sent, {chair.send_failures} send failures"
-              + (" (scenario finished)" if chair.done else ""))
+              + (" (scenario finished)" if chair.done else "")
+              + f"; CPU {cpu / wall if wall > 0 else 0:.0%} of one core"
+              + (f", {cpu / chair.syncs * 1e3:.2f} ms a SYNC" if chair.syncs else ""))
         chair.close()
     return EXIT_OK

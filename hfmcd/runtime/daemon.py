@@ -2,7 +2,8 @@
 
 ``run_daemon(options)`` is what ``hfmcd run`` does. With ``options.sim`` it runs against the
 simulated chair on an in-process virtual bus and a simulated clock (as fast as the CPU
-allows); otherwise on the configured bus in real time.
+allows; with ``sim_realtime`` on the monotonic clock, the chair taking its turn in the
+loop's ``between`` hook); otherwise on the configured bus in real time.
 
 Start-up: the safety state machine starts in STANDBY and only arms once every required node
 has been fresh for ``safety.startup_s``; commands start at zero and the assist scale ramps.
@@ -59,6 +60,7 @@ class DaemonOptions:
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     socket_path: str | None = None
     shutdown_max_s: float = SHUTDOWN_MAX_S      # longest controlled stop before DISABLED
+    sim_realtime: bool = False   # --sim in real time (MonotonicClock), not as fast as it goes
 
 
 @dataclass
@@ -66,11 +68,13 @@ class RunSummary:
     ticks: int = 0
     simulated_s: float = 0.0
     wall_s: float = 0.0
+    cpu_s: float = 0.0               # CPU time of the loop's process over the run (not the writer's)
     distance_m: float = 0.0
     peak_speed_m_s: float = 0.0
     peak_pitch_rad: float = 0.0
     safety_events: list[str] = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    record_dir: str | None = None    # None: recording off
     record_path: str | None = None
     record_dropped: int = 0
     record_fault: str | None = None
@@ -83,7 +87,8 @@ class RunSummary:
         t = self.timing
         lines = [
             f"ran {self.ticks} periods ({self.simulated_s:.1f} s of chair time in {self.wall_s:.1f} s, "
-            f"{self.simulated_s / self.wall_s if self.wall_s > 0 else 0:.1f}x real time)",
+            f"{self.simulated_s / self.wall_s if self.wall_s > 0 else 0:.1f}x real time; "
+            f"CPU {self.cpu_s / self.wall_s if self.wall_s > 0 else 0:.0%} of one core)",
             f"distance {self.distance_m:.1f} m, peak speed {self.peak_speed_m_s:.2f} m/s "
             f"({self.peak_speed_m_s * 3.6:.1f} km/h), peak pitch {math.degrees(self.peak_pitch_rad):.1f}°",
             f"safety: {len(self.safety_events)} transitions, final state {self.final_state}",
@@ -99,8 +104,9 @@ class RunSummary:
                 f"loop: period error p50 {t['period_error_p50_us']:.0f} µs, p99 {t['period_error_p99_us']:.0f} µs, "
                 f"max {t['period_error_max_us']:.0f} µs; compute mean {t['compute_mean_us']:.0f} µs; "
                 f"overruns {t['overruns']} (most in a row {t['max_consecutive_overruns']})")
-        if self.record_path:
-            lines.append(f"record: {self.record_path} ({self.record_written} records written, "
+        if self.record_dir is not None:
+            lines.append(f"record: {self.record_path or 'no file in ' + self.record_dir} "
+                         f"({self.record_written} records written, "
                          f"{self.record_dropped} dropped)"
                          + (f", fault: {self.record_fault}" if self.record_fault else ""))
         else:
@@ -179,7 +185,7 @@ class Session:
                 from hfmcd.runtime.simworld import SimulatedChair
 
                 assert scen is not None
-                self.clock = SimulatedClock()
+                self.clock = MonotonicClock() if opt.sim_realtime else SimulatedClock()
                 channel = f"hfmcd-sim-{os.getpid()}-{id(self.clock)}"
                 bus_cfg = BusConfig(interface="virtual", channel=channel, kernel_timestamps=False)
                 self.port = open_bus(bus_cfg, codec=codec, clock_ns=self.clock.now_ns)
@@ -257,6 +263,7 @@ class Session:
             self.port.close()
             self.port = None
         if self.recorder is not None:
+            summary.record_dir = self.options.record_dir
             path = self.recorder.stats().current_path
             st = self.recorder.close()
             summary.record_path = st.current_path or path
@@ -271,8 +278,9 @@ def run_daemon(opt: DaemonOptions) -> RunSummary:
     session = Session(opt)
     stop = _StopFlag()
     old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
-    rt = apply_realtime(opt.realtime) if session.chair is None else None
-    wall0 = time.monotonic()
+    realtime = session.chair is None or opt.sim_realtime
+    rt = apply_realtime(opt.realtime) if realtime else None
+    wall0, cpu0 = time.monotonic(), time.process_time()
     try:
         session.run(lambda: stop.signal is not None)
     finally:
@@ -282,6 +290,7 @@ def run_daemon(opt: DaemonOptions) -> RunSummary:
             rt.release()
         summary = session.close()
         summary.wall_s = time.monotonic() - wall0
+        summary.cpu_s = time.process_time() - cpu0
     return summary
 
 

@@ -77,17 +77,26 @@ class SimulatedChair:
         """Handle every frame waiting: the nodes react, and each SYNC moves the plant one
         period on (after the nodes answered it from the state at the SYNC), so the chair's
         time is the daemon's SYNC count, on a simulated clock and in real time alike."""
-        for rx in self.port.drain(budget, timeout_s):
-            if rx.is_error:
-                continue
-            for frame in self.nodes.on_frame(rx.t_ns, rx.arbitration_id, rx.data):
-                if self.port.send(frame):
-                    self.sent += 1
-                else:
-                    self.send_failures += 1
-            if rx.arbitration_id == self.sync_id:
-                self.source.advance()
-                self.syncs += 1
+        frames = self.port.drain(budget, timeout_s)
+        while frames:
+            advanced = False
+            for rx in frames:
+                if rx.is_error:
+                    continue
+                for frame in self.nodes.on_frame(rx.t_ns, rx.arbitration_id, rx.data):
+                    if self.port.send(frame):
+                        self.sent += 1
+                    else:
+                        self.send_failures += 1
+                if rx.arbitration_id == self.sync_id:
+                    self.source.advance()
+                    self.syncs += 1
+                    advanced = True
+            # The plant's period takes time (milliseconds in the emulated VM): take what
+            # arrived meanwhile before the nodes look at their timers, as a real node's
+            # receive interrupt would have, so that a command waiting in the socket does not
+            # count as missing to the motors' watchdog.
+            frames = self.port.drain(budget, 0.0) if advanced else []
         for frame in self.nodes.poll(self.clock_ns()):
             if self.port.send(frame):
                 self.sent += 1
@@ -98,12 +107,21 @@ class SimulatedChair:
         """The simulated-clock loop's ``between`` hook."""
         self.step()
 
-    def serve(self, duration_s: float | None, should_stop) -> None:
+    def serve(self, duration_s: float | None, should_stop: Callable[[], bool],
+              poll_period_s: float = 0.005) -> None:
         """Real time (``hfmcd sim``): react to the bus until the scenario ends, ``duration_s``
-        passes or ``should_stop()``."""
+        passes or ``should_stop()``.
+
+        Each round waits for the first frame at most ``poll_period_s``: a SYNC is answered
+        as soon as it arrives, and the nodes' own timers (health frames at 10 Hz, the 100 ms
+        command watchdog) are looked at least that often. A longer wait costs no answer
+        latency and spares the CPU the daemon needs on a small machine: idle, the chair
+        took 6.9 % of a CPU at a 1 ms poll and 2.2 % at 5 ms on this host, and Python in
+        the emulated vcan VM runs about ten times slower.
+        """
         end = None if duration_s is None else self.clock_ns() + round(duration_s * 1e9)
         while not should_stop() and not self.done and (end is None or self.clock_ns() < end):
-            self.step(timeout_s=0.001)
+            self.step(timeout_s=poll_period_s)
 
     @property
     def done(self) -> bool:

@@ -36,15 +36,28 @@ class Histogram:
 
     def percentile_ns(self, p: float) -> int:
         """Upper edge of the bin holding the p-th percentile (0 < p <= 100)."""
+        return self.percentiles_ns((p,))[0]
+
+    def percentiles_ns(self, ps: tuple[float, ...]) -> tuple[int, ...]:
+        """:meth:`percentile_ns` of each of ``ps`` (ascending) in one pass over the bins,
+        stopping at the last one needed (the `/loop` record reads three a second)."""
         if self.n == 0:
-            return 0
-        target = p / 100.0 * self.n
+            return (0,) * len(ps)
+        out: list[int] = []
+        targets = [p / 100.0 * self.n for p in ps]
         acc = 0
+        j = 0
         for i, c in enumerate(self.counts):
+            if not c:
+                continue
             acc += c
-            if acc >= target:
-                return self.max_ns if i == _BINS else min((i + 1) * _BIN_NS, self.max_ns)
-        return self.max_ns
+            while j < len(targets) and acc >= targets[j]:
+                out.append(self.max_ns if i == _BINS else min((i + 1) * _BIN_NS, self.max_ns))
+                j += 1
+            if j == len(targets):
+                break
+        out += [self.max_ns] * (len(ps) - len(out))
+        return tuple(out)
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,11 +103,12 @@ class LoopTiming:
 
     def snapshot(self) -> TimingSnapshot:
         pe, c = self.period_error, self.compute
+        p50, p99, p999 = pe.percentiles_ns((50.0, 99.0, 99.9))
         return TimingSnapshot(
             ticks=pe.n,
-            period_error_p50_us=pe.percentile_ns(50) / 1e3,
-            period_error_p99_us=pe.percentile_ns(99) / 1e3,
-            period_error_p999_us=pe.percentile_ns(99.9) / 1e3,
+            period_error_p50_us=p50 / 1e3,
+            period_error_p99_us=p99 / 1e3,
+            period_error_p999_us=p999 / 1e3,
             period_error_max_us=pe.max_ns / 1e3,
             compute_mean_us=(c.sum_ns / c.n / 1e3) if c.n else 0.0,
             compute_p99_us=c.percentile_ns(99) / 1e3,
