@@ -78,9 +78,11 @@ class OneHandConfig:
     rate_threshold_nm_s         τ̇_0 of (6.1), N·m/s (default 20.0, §6.3.1)
     latch_level                 K_raw at which K counts as 1 and latches, in (0.5, 1)
                                 (default 0.99)
-    derivative_time_constant_s  T_d of the rate filter s/(T_d s + 1), s (default 0.02:
-                                a pole at 50 rad/s, above a push's few Hz, that keeps rim
-                                noise of 0.1 N·m to a few N·m/s of rate)
+    derivative_time_constant_s  T_d of the rate filter s/(T_d s + 1), s (default 0.06: a
+                                pole at 17 rad/s, still above a push's few Hz; at 0.02 s
+                                the rim sensors' 0.2 N·m of noise became ~9 N·m/s of
+                                rate and latched K hands off — measured on the one-hand
+                                course of fig. 6.8, tests/integration/test_closed_loop_onehand.py)
     release_speed_rad_s         |ω| at or below which the chair counts as stopped (default
                                 0.05 rad/s, 1.5 cm/s at the rim)
     release_torque_nm           |τ_p| at or below which the hand counts as off (default 1.0)
@@ -96,7 +98,7 @@ class OneHandConfig:
     beta_s_per_nm: float = 1.0
     rate_threshold_nm_s: float = 20.0
     latch_level: float = 0.99
-    derivative_time_constant_s: float = 0.02
+    derivative_time_constant_s: float = 0.06
     release_speed_rad_s: float = 0.05
     release_torque_nm: float = 1.0
     method: str = "bilinear"

@@ -78,7 +78,7 @@ TUNABLES = Schema([
     # one-hand propulsion (6.1) ----------------------------------------------------------
     _p("onehand.hand", int, 1, 0, 1, "", "the hand that propels: 0 left, 1 right"),
     _p("onehand.beta_s_per_nm", float, 1.0, 0.001, 100.0, "s/N·m", "sigmoid slope of (6.1)"),
-    _p("onehand.derivative_time_constant_s", float, 0.02, 0.002, 0.5, "s", "filter of the torque-rate derivative in (6.1); |1/τ|·dt must stay ≤ 0.5"),
+    _p("onehand.derivative_time_constant_s", float, 0.06, 0.002, 0.5, "s", "filter of the torque-rate derivative in (6.1); |1/τ|·dt must stay ≤ 0.5"),
     _p("onehand.rate_threshold_nm_s", float, 20.0, 0.0, 1000.0, "N·m/s", "torque rate at the sigmoid's centre (6.1)"),
     # limits -----------------------------------------------------------------------------
     _p("limits.max_torque_nm", float, 30.0, 1.0, 50.0, "N·m", "largest motor torque per wheel", L),

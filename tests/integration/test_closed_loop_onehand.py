@@ -40,12 +40,6 @@ def assert_course(onehand: ex.OneHand, conventional: ex.OneHand) -> None:
     assert onehand.straight_m > 4.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "hfmcd/control/onehand.py: the torque-rate filter s/(T_d s + 1) with T_d = 0.02 s turns "
-    "the simulated rim noise (σ 0.2 N·m) into rate noise of σ ≈ 9 N·m/s, so sgn(τ_p)·τ̇_p "
-    "crosses the latch level τ̇_0 + 4.6 = 24.6 N·m/s on noise alone (K latched at 5.7 s here, "
-    "during the turn, hands off); the latch then holds while the chair moves and the rider "
-    "cannot turn"))
 def test_one_hand_course_with_the_default_rim_sensors() -> None:
     assert_course(ex.one_hand(AssistMode.ONE_HAND), ex.one_hand(AssistMode.CONVENTIONAL))
 
@@ -53,6 +47,7 @@ def test_one_hand_course_with_the_default_rim_sensors() -> None:
 def test_one_hand_course_with_quiet_rim_sensors() -> None:
     """The same course with rim noise σ = 0.05 N·m (rate noise ≈ 2.3 N·m/s, the latch level
     is then 10σ away): the control law itself does what chapter 6 claims. This separates
-    the law (tested here) from the noise sensitivity of its rate filter (xfail above)."""
+    the law (tested here) from the noise sensitivity of its rate filter (the default-sensor test
+    above; T_d = 0.02 s failed it, 0.06 s passes)."""
     assert_course(ex.one_hand(AssistMode.ONE_HAND, rim_noise_nm=0.05),
                   ex.one_hand(AssistMode.CONVENTIONAL, rim_noise_nm=0.05))

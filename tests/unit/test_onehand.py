@@ -73,10 +73,12 @@ def run_block(block: OneHandPropulsion, tau_l: np.ndarray, tau_r: np.ndarray,
 def test_rate_filter_measures_the_push_rate() -> None:
     # the filtered derivative of a push follows its true rate within the lag of T_d = 0.02 s:
     # a sin² push's rate changes at most peak·2π²/T² per second, so a lag of T_d costs at most
-    # that times T_d (plus Tustin's O(dt²) error, negligible at ω·dt = 0.1)
+    # that times T_d (plus Tustin's O(dt²) error, negligible at ω·dt = 0.1). The bounds are
+    # derived for T_d = 0.02 s, so the filter is built with it (the default is 0.06 s).
     t = np.arange(0, 1.0, DT)
     tau = sharp(t, 0.1)
-    out = run_block(OneHandPropulsion(), np.zeros_like(t), tau, np.zeros_like(t))
+    out = run_block(OneHandPropulsion(OneHandConfig(derivative_time_constant_s=0.02)),
+                    np.zeros_like(t), tau, np.zeros_like(t))
     true_rate = np.gradient(tau, DT)
     lag_bound = 15.0 * 2 * math.pi**2 / 0.4**2 * 0.02
     assert np.max(np.abs(out["rate"] - true_rate)) < lag_bound
