@@ -36,6 +36,10 @@ SUBCOMMANDS = {
     "sim": "hfmcd.cli.sim",
     "dbc": "hfmcd.cli.dbc",
     "status": "hfmcd.cli.client_commands",   # also registers param, mode, reset, stop
+    "replay": "hfmcd.cli.replay",
+    "play": "hfmcd.cli.play",
+    "log": "hfmcd.cli.log",
+    "design": "hfmcd.cli.design",
 }
 
 
@@ -72,6 +76,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILURE
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # the reader went away (`hfmcd log info x | head`): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-record", action="store_true", help="do not record")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
     p.add_argument("--socket", metavar="PATH", help=f"control socket (default $HFMCD_SOCKET or {DEFAULT_SOCKET})")
+    p.add_argument("--state-dir", metavar="DIR", help="where `param save` writes params.yaml and rider profiles "
+                   "live, read at start (default $STATE_DIRECTORY, which systemd sets; else none)")
     p.add_argument("--sim", nargs="?", const="tour", metavar="SCENARIO",
                    help="run against the simulated chair (default scenario: tour)")
     p.add_argument("--mode", choices=[m.name.lower() for m in AssistMode],
@@ -60,7 +62,11 @@ def main(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    params = load_params(args.config)
+    from hfmcd.params.store import load_run_params
+    from hfmcd.params.tunables import TUNABLES
+
+    state_dir = args.state_dir or (os.environ.get("STATE_DIRECTORY", "").split(":")[0] or None)
+    etc_params, params = load_run_params(args.config, state_dir, TUNABLES)
     bus = BusConfig(interface=args.interface or "socketcan", channel=args.channel or "can0",
                     bitrate=params["bus.bitrate"])
     record_dir = None if args.no_record else (args.record_dir or os.environ.get("LOGS_DIRECTORY")
@@ -75,7 +81,10 @@ def main(args: argparse.Namespace) -> int:
         params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
         sim_scenario=args.sim, seed=args.seed, sim_realtime=args.realtime,
         mode=AssistMode[args.mode.upper()] if args.mode else None,
-        socket_path=args.socket or os.environ.get("HFMCD_SOCKET") or DEFAULT_SOCKET,
+        # a simulated chair gets a control socket only when asked for one: the default
+        # /run/hfmcd is the service's (RuntimeDirectory) and not writable from a login shell
+        socket_path=args.socket or os.environ.get("HFMCD_SOCKET") or (None if args.sim else DEFAULT_SOCKET),
+        etc_params=etc_params, state_dir=state_dir,
     )
     summary = run_daemon(opt)
     print(summary.text(), file=sys.stdout)

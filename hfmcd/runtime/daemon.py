@@ -58,7 +58,9 @@ class DaemonOptions:
     seed: int | None = None
     mode: AssistMode | None = None
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
-    socket_path: str | None = None
+    socket_path: str | None = None             # control socket (None: none)
+    etc_params: ParamSet | None = None         # the configuration file without params.yaml (None: params)
+    state_dir: str | None = None               # params.yaml and profiles/ (None: param save refused)
     shutdown_max_s: float = SHUTDOWN_MAX_S      # longest controlled stop before DISABLED
     sim_realtime: bool = False   # --sim in real time (MonotonicClock), not as fast as it goes
 
@@ -275,20 +277,34 @@ class Session:
 
 
 def run_daemon(opt: DaemonOptions) -> RunSummary:
+    from hfmcd.runtime.service import ControlService
+    from hfmcd.runtime.systemd import Notifier
+
+    notifier = Notifier.from_environment(unset=True)   # before Session: the record writer must not inherit it
     session = Session(opt)
+    try:
+        service = ControlService.attach(session, socket_path=opt.socket_path,
+                                        etc_params=opt.etc_params or opt.params,
+                                        state_dir=Path(opt.state_dir) if opt.state_dir else None,
+                                        notifier=notifier)
+    except BaseException:
+        session.close()
+        raise
     stop = _StopFlag()
     old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
     realtime = session.chair is None or opt.sim_realtime
     rt = apply_realtime(opt.realtime) if realtime else None
     wall0, cpu0 = time.monotonic(), time.process_time()
     try:
-        session.run(lambda: stop.signal is not None)
+        session.run(lambda: stop.signal is not None or service.stop_requested)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         if rt is not None:
             rt.release()
+        service.close()                  # answers what is pending, removes the socket, STOPPING=1
         summary = session.close()
+        notifier.close()
         summary.wall_s = time.monotonic() - wall0
         summary.cpu_s = time.process_time() - cpu0
     return summary
