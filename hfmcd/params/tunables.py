@@ -20,7 +20,7 @@ def _p(name: str, type_: type, default, lo, hi, unit: str, description: str, whe
 
 TUNABLES = Schema([
     # loop and bus ------------------------------------------------------------------------
-    _p("loop.rate_hz", float, 500.0, 20.0, 1000.0, "Hz", "control loop rate; refused above what the bus bitrate carries (hfmcd dbc load)", R),
+    _p("loop.rate_hz", float, 500.0, 50.0, 1000.0, "Hz", "control loop rate; refused above what the bus bitrate carries (hfmcd dbc load)", R),
     _p("loop.overrun_fraction", float, 0.5, 0.05, 1.0, "", "a period starting later than this fraction of a period counts as an overrun", R),
     _p("realtime.sched_fifo_priority", int, 0, 0, 99, "", "SCHED_FIFO priority of the loop (0: the default scheduler); needs CAP_SYS_NICE", R),
     _p("realtime.lock_memory", bool, False, None, None, "", "mlockall the daemon's memory; needs CAP_IPC_LOCK", R),
