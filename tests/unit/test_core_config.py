@@ -97,9 +97,10 @@ def test_the_bound_itself_is_served() -> None:
 
 
 def test_a_loop_rate_below_the_safety_period_is_refused() -> None:
-    """The schema allows 20 Hz, the safety monitor's period is at most 0.02 s."""
+    """The safety monitor's period is at most 0.02 s, so the schema itself refuses a loop
+    rate below 50 Hz, naming the parameter the user wrote (not the block's dt_s)."""
     err = refused(lambda: with_changes({"loop.rate_hz": 20.0}))
-    assert err.name == "dt_s" and "0.02" in err.allowed
+    assert err.name == "loop.rate_hz" and "50" in err.allowed
 
 
 def test_a_core_dt_outside_its_range_is_refused() -> None:
