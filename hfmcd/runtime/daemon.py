@@ -104,8 +104,9 @@ class RunSummary:
         if t:
             lines.append(
                 f"loop: period error p50 {t['period_error_p50_us']:.0f} µs, p99 {t['period_error_p99_us']:.0f} µs, "
-                f"max {t['period_error_max_us']:.0f} µs; compute mean {t['compute_mean_us']:.0f} µs; "
-                f"overruns {t['overruns']} (most in a row {t['max_consecutive_overruns']})")
+                f"max {t['period_error_max_us']:.0f} µs; compute mean {t['compute_mean_us']:.0f} µs, "
+                f"max {t['compute_max_us']:.0f} µs; overruns {t['overruns']} (most in a row "
+                f"{t['max_consecutive_overruns']}; {t.get('missed_periods', 0)} periods skipped after stalls)")
         if self.record_dir is not None:
             lines.append(f"record: {self.record_path or 'no file in ' + self.record_dir} "
                          f"({self.record_written} records written, "
@@ -145,6 +146,15 @@ def warm_up(core) -> None:
                                       request=OperatorRequest(AssistMode.SENSORLESS)))
 
 
+def writer_cpus(rt: RealtimeConfig) -> tuple[int, ...] | None:
+    """The record writer's CPUs: the others, when the loop has its own (docs/record.md:
+    the writer's bursts on the loop's CPU delay its wake-ups, SCHED_IDLE or not)."""
+    if not rt.cpu_affinity:
+        return None
+    others = sorted(set(os.sched_getaffinity(0)) - set(rt.cpu_affinity))
+    return tuple(others) or None
+
+
 class _StopFlag:
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -182,7 +192,8 @@ class Session:
                 meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict())
                 meta["run"] = {"version": __version__, "scenario": self.scenario_name or "",
                                "interface": "virtual" if sim else opt.bus.interface}
-                self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir), meta)
+                self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir,
+                                                              writer_cpus=writer_cpus(opt.realtime)), meta)
             if sim:
                 from hfmcd.runtime.simworld import SimulatedChair
 

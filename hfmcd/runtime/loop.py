@@ -6,7 +6,10 @@ Each period k, at its absolute deadline t_k = t_0 + k·T on the loop's clock:
    build a backlog) and fold every frame into the TickBuilder: the answers to SYNC k−1;
 2. **update** — ``core.step`` (pure; the only place torque is decided);
 3. **write** — the two motor torque commands, the daemon status (10 Hz), then SYNC k,
-   which the sensor nodes answer during this period;
+   which the sensor nodes answer during this period. The torque commands begin only once
+   the loop has kept its period for ``command_hold_s`` (0.1 s): the motors' 100 ms command
+   watchdog arms with the first command, and a loop still slowed by its start (a machine
+   still booting, a VM) must not arm it only to let it expire;
 4. **record** — the tick's records go to the recorder in one non-blocking batch;
 5. sleep to t_{k+1}. The lateness of each wake-up and the compute time feed LoopTiming,
    whose consecutive-overrun count is an input of the safety state machine.
@@ -64,6 +67,7 @@ class LoopCounters:
     tx_failures: int = 0
     safety_transitions: int = 0
     safety_records: int = 0      # `/safety` messages: transitions and changes of the fault set
+    first_command_tick: int = -1  # the period of the first torque command (-1: none yet)
     record_refused: int = 0      # ticks whose batch the recorder dropped or refused (it counts per record)
 
 
@@ -103,18 +107,20 @@ class ControlLoop:
                  recorder: RecordSink | None = None, health_timeout_ns: int = 350_000_000,
                  rx_budget: int = 200, overrun_fraction: float = 0.5,
                  between: Callable[[int], None] | None = None,
-                 record_can: bool = True) -> None:
+                 record_can: bool = True, command_hold_s: float = 0.1) -> None:
         self.core = core
         self.codec = codec
         self.port = port
         self.clock = clock
         self.period_ns = period_ns
         self.recorder = recorder or NullRecorder()
+        # recording off: build no records at all
+        self.recording = recorder is not None and not isinstance(recorder, NullRecorder)
         self.builder = TickBuilder(codec, health_timeout_ns)
         self.timing = LoopTiming(period_ns, overrun_fraction)
         self.rx_budget = rx_budget
         self.between = between
-        self.record_can = record_can
+        self.record_can = record_can and self.recording
         self.state: CoreState = core.initial_state()
         self.request = OperatorRequest()
         self.last_output: TickOutput | None = None
@@ -125,6 +131,8 @@ class ControlLoop:
         self._status_every = max(1, round(STATUS_EVERY_S * 1e9 / period_ns))
         self._loop_every = max(1, round(LOOP_RECORD_EVERY_S * 1e9 / period_ns))
         self._t0: int | None = None
+        self._hold_periods = max(1, round(command_hold_s * 1e9 / period_ns))
+        self.commanding = False      # torque commands are being sent (see the module docstring)
         self._safety_key: tuple[Any, ...] | None = None
         self.stall_ns = 0            # tests: compute time to add to the next tick (CPU starvation)
         self.on_tick: Callable[[ControlLoop], None] | None = None   # control socket, notifier
@@ -164,32 +172,42 @@ class ControlLoop:
         # update
         self.state, out = self.core.step(self.state, ti)
         # write
-        mode = out.motor_mode
-        self._send(TorqueCommand(Side.L, out.torque_l_nm, mode), records, start)
-        self._send(TorqueCommand(Side.R, out.torque_r_nm, mode), records, start)
+        if not self.commanding and self.timing.on_time >= self._hold_periods:
+            self.commanding = True
+            self.counters.first_command_tick = self.tick
+            log.info("torque commands begin at period %d: the loop kept time for %d periods",
+                     self.tick, self._hold_periods)
+        if self.commanding:
+            mode = out.motor_mode
+            self._send(TorqueCommand(Side.L, out.torque_l_nm, mode), records, start)
+            self._send(TorqueCommand(Side.R, out.torque_r_nm, mode), records, start)
         if self.tick % self._status_every == 0:
             self._send(DaemonStatus(out.safety.state, int(out.safety.fault_code) & 0xFF,
                                     ti.request.assist_mode), records, start)
         self._send(Sync(self.cycle), records, start)
         self.cycle = (self.cycle + 1) & 0xFF
         # record
-        records.append((ch.TICK, start, ti))
-        records.append((ch.COMMAND, start, command_record(out)))
-        records.append((ch.STATE, start, state_record(out)))
+        recording = self.recording
+        if recording:
+            records.append((ch.TICK, start, ti))
+            records.append((ch.COMMAND, start, command_record(out)))
+            records.append((ch.STATE, start, state_record(out)))
         key = safety_key(out)
         if key != self._safety_key or out.safety.transition:
             # every transition, and every change of the active rows within a state (a second
             # fault joining a stop), with its reason
             self._safety_key = key
-            records.append((ch.SAFETY, start, safety_record(out)))
+            if recording:
+                records.append((ch.SAFETY, start, safety_record(out)))
             self.counters.safety_records += 1
             if out.safety.transition:
                 self.counters.safety_transitions += 1
                 log.info("safety %s: %s", out.safety.state.name, out.safety.reason)
-        if self.tick % self._loop_every == 0:
-            records.append((ch.LOOP, start, asdict(self.timing.snapshot())))
-        if not self.recorder.write_batch(records):
-            self.counters.record_refused += 1
+        if recording:
+            if self.tick % self._loop_every == 0:
+                records.append((ch.LOOP, start, asdict(self.timing.snapshot())))
+            if not self.recorder.write_batch(records):
+                self.counters.record_refused += 1
         # reset and stop requests are edges: consumed once seen by the core
         if self.request.reset:
             self.request = OperatorRequest(self.request.assist_mode, False, self.request.stop)
@@ -210,25 +228,30 @@ class ControlLoop:
         return out
 
     def disable_motors(self) -> None:
-        """The last frames of a run: DISABLED to both motors (recorded on `/can/tx`), and the
-        final `/loop` statistics. No SYNC follows: the nodes' watchdogs take it from here."""
+        """The last frames of a run: DISABLED to both motors (recorded on `/can/tx`; not if
+        no command was ever sent: that would only arm their watchdogs), and the final
+        `/loop` statistics. No SYNC follows: the nodes' watchdogs take it from here."""
         records: list[tuple[str, int, Any]] = []
         now = self.clock.now_ns()
-        for side in (Side.L, Side.R):
-            self._send(TorqueCommand(side, 0.0, MotorMode.DISABLED), records, now)
-        records.append((ch.LOOP, now, asdict(self.timing.snapshot())))
-        if not self.recorder.write_batch(records):
-            self.counters.record_refused += 1
+        if self.commanding:
+            for side in (Side.L, Side.R):
+                self._send(TorqueCommand(side, 0.0, MotorMode.DISABLED), records, now)
+        if self.recording:
+            records.append((ch.LOOP, now, asdict(self.timing.snapshot())))
+            if not self.recorder.write_batch(records):
+                self.counters.record_refused += 1
 
     def sleep_to_next(self) -> None:
         assert self._t0 is not None
         next_deadline = self._t0 + self.tick * self.period_ns
         now = self.clock.now_ns()
         if now > next_deadline + self.period_ns:
-            # more than a whole period behind: skip the missed deadlines instead of bursting
+            # more than a whole period behind: skip the missed deadlines instead of bursting,
+            # and count each as an overrun (the motors went that long without a command)
             missed = (now - next_deadline) // self.period_ns
             self._t0 += missed * self.period_ns
             next_deadline += missed * self.period_ns
+            self.timing.missed(missed)
         self.clock.sleep_until(next_deadline)
 
     def run_ticks(self, n: int, should_stop: Callable[[], bool] | None = None) -> None:

@@ -78,8 +78,9 @@ class SimulatedChair:
         period on (after the nodes answered it from the state at the SYNC), so the chair's
         time is the daemon's SYNC count, on a simulated clock and in real time alike."""
         frames = self.port.drain(budget, timeout_s)
+        left = budget
         while frames:
-            advanced = False
+            left -= len(frames)
             for rx in frames:
                 if rx.is_error:
                     continue
@@ -91,12 +92,12 @@ class SimulatedChair:
                 if rx.arbitration_id == self.sync_id:
                     self.source.advance()
                     self.syncs += 1
-                    advanced = True
-            # The plant's period takes time (milliseconds in the emulated VM): take what
-            # arrived meanwhile before the nodes look at their timers, as a real node's
-            # receive interrupt would have, so that a command waiting in the socket does not
-            # count as missing to the motors' watchdog.
-            frames = self.port.drain(budget, 0.0) if advanced else []
+            # Handling takes time (the plant's period: milliseconds in the emulated VM):
+            # take what arrived meanwhile before the nodes look at their timers, as a real
+            # node's receive interrupt would have, so that a command waiting in the socket
+            # never counts as missing to the motors' 100 ms watchdog. (The budget bounds
+            # it: a flooded bus still gets the nodes' timers looked at.)
+            frames = self.port.drain(left, 0.0) if left > 0 else []
         for frame in self.nodes.poll(self.clock_ns()):
             if self.port.send(frame):
                 self.sent += 1

@@ -75,6 +75,7 @@ class TimingSnapshot:
     overruns: int
     consecutive_overruns: int
     max_consecutive_overruns: int
+    missed_periods: int = 0      # deadlines skipped after a stall (each counted as an overrun)
 
 
 class LoopTiming:
@@ -89,6 +90,8 @@ class LoopTiming:
         self.overruns = 0
         self.consecutive_overruns = 0
         self.max_consecutive_overruns = 0
+        self.on_time = 0        # consecutive periods without an overrun, up to now
+        self.missed_periods = 0
 
     def record(self, lateness_ns: int, compute_ns: int) -> None:
         self.period_error.add(lateness_ns)
@@ -98,8 +101,21 @@ class LoopTiming:
             self.consecutive_overruns += 1
             if self.consecutive_overruns > self.max_consecutive_overruns:
                 self.max_consecutive_overruns = self.consecutive_overruns
+            self.on_time = 0
         else:
             self.consecutive_overruns = 0
+            self.on_time += 1
+
+    def missed(self, periods: int) -> None:
+        """``periods`` deadlines passed without a period run (the loop stalled and skips
+        them): each is an overrun, so that a stall of many periods reaches the safety's
+        consecutive-overrun count as what it was, not as one late period."""
+        self.missed_periods += periods
+        self.overruns += periods
+        self.consecutive_overruns += periods
+        if self.consecutive_overruns > self.max_consecutive_overruns:
+            self.max_consecutive_overruns = self.consecutive_overruns
+        self.on_time = 0
 
     def snapshot(self) -> TimingSnapshot:
         pe, c = self.period_error, self.compute
@@ -116,4 +132,5 @@ class LoopTiming:
             overruns=self.overruns,
             consecutive_overruns=self.consecutive_overruns,
             max_consecutive_overruns=self.max_consecutive_overruns,
+            missed_periods=self.missed_periods,
         )
