@@ -65,13 +65,15 @@ def test_ready_status_watchdog_and_stopping(tmp_path, systemd):
         for _ in range(20):
             s.loop.stall_ns = 3 * s.session.period_ns // 2
             s.step()
-        received(sock)
+        # each 1.5-period stall also misses the next deadline, and the loop counts every
+        # missed deadline as an overrun: the FAULT can come within these 20 periods already
+        onset = received(sock)
         for _ in range(2 * PING_EVERY_TICKS):
             s.loop.stall_ns = 3 * s.session.period_ns // 2
             s.step()
         starved = received(sock)
         assert "WATCHDOG=1" not in starved
-        assert any(m.startswith("STATUS=FAULT, assist conventional, LOOP_OVERRUN_FAULT") for m in starved)
+        assert any(m.startswith("STATUS=FAULT, assist conventional, LOOP_OVERRUN_FAULT") for m in onset + starved)
         assert s.service.pacer.withheld >= 2 * PING_EVERY_TICKS
 
         # fed again: the loop is healthy, the ping resumes (the FAULT stays latched for a reset)
