@@ -216,6 +216,7 @@ def run_scenario(args: argparse.Namespace) -> int:
     import signal
     import time
 
+    from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
     from hfmcd.runtime.simworld import SimulatedChair
     from hfmcd.sim.scenarios import scenario as get_scenario
 
@@ -225,6 +226,10 @@ def run_scenario(args: argparse.Namespace) -> int:
     chair = SimulatedChair(scen, config, clock_ns=time.monotonic_ns, dt=1.0 / rate, seed=args.seed,
                            watchdog_s=args.watchdog)
     apply_faults(chair.nodes, args.fault, config.bitrate)
+    # The nodes stand in for microcontrollers, which do not pause: no garbage collection
+    # of the start-up's objects in the middle of a run (measured in the vcan VM: the
+    # daemon lost a motor node's status for 100 ms at 50 Hz without this).
+    apply_realtime(RealtimeConfig(gc_freeze=True))
     stopped: list[int] = []
     old = {sig: signal.signal(sig, lambda n, _f: stopped.append(n)) for sig in (signal.SIGTERM, signal.SIGINT)}
     print(f"hfmcd sim: scenario {scen.name} ({scen.duration_s:g} s of chair time at {rate:g} Hz SYNC) "

@@ -29,7 +29,6 @@ from typing import Any, Protocol
 from hfmcd.core import Core, CoreState, TickOutput
 from hfmcd.protocol import Codec, DaemonStatus, Side, Sync, TorqueCommand
 from hfmcd.record import channels as ch
-from hfmcd.record.codec import tick_input_to_dict
 from hfmcd.runtime.clock import Clock
 from hfmcd.runtime.tickbuilder import TickBuilder
 from hfmcd.runtime.timing import LoopTiming

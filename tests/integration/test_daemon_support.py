@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,14 +33,6 @@ from hfmcd.sim.scenarios import Course, Scenario, Segment
 from hfmcd.types import AssistMode, MotorMode, SafetyState
 
 CODEC = Codec.load()
-TOPICS = ("/can/rx", "/can/tx", "/tick", "/state", "/command", "/safety", "/loop")
-ARMED = (SafetyState.ACTIVE, SafetyState.DEGRADED)
-
-
-def params(**changes: Any) -> ParamSet:
-    """The defaults with ``changes`` (dotted names written with ``__``: loop__rate_hz)."""
-    base = TUNABLES.defaults()
-    return base.with_changes({k.replace("__", "."): v for k, v in changes.items()}) if changes else base
 
 
 def level(name: str, rider: Any, duration_s: float = 30.0, **kw: Any) -> Scenario:
@@ -196,12 +188,6 @@ def commands_zero_from(rec: Record, t_ns: int) -> bool:
     return all(c.mode != MotorMode.TORQUE or c.torque_nm == 0.0 for c in cmds)
 
 
-def transition_tick(drive: Drive, state: SafetyState, after: int) -> int:
-    out = drive.first(lambda o: o.safety.state == state, after)
-    assert out is not None, f"{state.name} never reached after tick {after}"
-    return out.tick
-
-
 def check_record_consistent(rec: Record, drive: Drive) -> None:
     """Every tick has one `/tick`, `/state` and `/command`, in order; `/can/*` hold every
     frame the daemon's port received and sent; `/safety` starts at tick 0 and holds every
@@ -246,10 +232,3 @@ def states(rec: Record) -> dict[int, str]:
         for k in range(d["tick"], end):
             out[k] = d["state"]
     return out
-
-
-def reasons(rec: Record, after: int = 0) -> Iterable[str]:
-    for d in rec.safety_after(after):
-        yield d["reason"]
-        for f in d["faults"]:
-            yield f["reason"]

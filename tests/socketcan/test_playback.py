@@ -84,6 +84,7 @@ def _wait_for_sync(bus: can.BusABC, sync_id: int, daemon: subprocess.Popen) -> N
     raise AssertionError(f"no SYNC from hfmcd run within {START_DEADLINE_S} s")
 
 
+@pytest.mark.vcan_daemon
 def test_playback_into_a_daemon_on_vcan_replays_to_the_same_safety_decisions(tmp_path):
     log = _chair_log(tmp_path)
     cfg = tmp_path / "hfmcd.yaml"

@@ -36,9 +36,12 @@ RUN_S = 8.0          # arming (1 s of fresh nodes) and six seconds of assisted s
 # The real-time setup a chair would have: the loop SCHED_FIFO on CPU 0, the simulated
 # chair (standing in for the nodes' own processors) on CPU 1, so that neither preempts the
 # other in the VM's two CPUs. Timing relaxed to what the VM holds: measured there, the
-# daemon computes 14-26 ms of a 20 ms period (Python ~15x slower than the host, and the
-# host shared), so a wake-up counts as late only after a whole period, and the loop-overrun
-# interlocks stop at 0.5 s and fault at 2 s of consecutive overruns instead of 0.1 / 0.4 s.
+# daemon computes 8-26 ms of a 20 ms period and the chair answers a SYNC after 4-9 ms
+# (p50; p99 up to 25 ms) depending on the host's load (Python ~15x slower than on the
+# host), so a wake-up counts as late only after a whole period, the loop-overrun
+# interlocks stop at 0.5 s and fault at 2 s of consecutive overruns instead of 0.1 / 0.4 s,
+# and a node is stale after 4 periods without an answer (80 ms; it must stay under the
+# motor-lost time, 100 ms) instead of 3.
 # The simulated motors keep their 100 ms watchdog: that it never latches, at start-up above
 # all, is what this test is for. Otherwise this tier tests function (DESIGN.md section 9):
 # default timing is the integration tests' business, on the host.
@@ -46,7 +49,7 @@ CONFIG = f"""\
 loop: {{rate_hz: {RATE_HZ}, overrun_fraction: 1.0}}
 observer: {{dob_cutoff_rad_s: 20}}
 onehand: {{derivative_time_constant_s: 0.04}}
-safety: {{overrun_stop_count: 25, overrun_fault_count: 100}}
+safety: {{overrun_stop_count: 25, overrun_fault_count: 100, stale_periods: 4}}
 realtime: {{sched_fifo_priority: 50, cpu: 0}}
 """
 WATCHDOG_S = 0.1
@@ -81,6 +84,7 @@ def run_both(work: Path, config: Path, health_ids: set[int]) -> tuple[Process, P
     return daemon, sim, capture
 
 
+@pytest.mark.vcan_daemon
 def test_daemon_and_simulated_chair_as_two_processes_on_vcan(tmp_path):
     db = cantools.database.load_file(DBC, strict=True)
 
