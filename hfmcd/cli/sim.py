@@ -49,6 +49,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the nodes' noise generators")
     p.add_argument("--demo", action="store_true",
                    help="in-process virtual bus with a SYNC master; print a traffic summary")
+    p.add_argument("--hold", type=float, default=0.0, metavar="S",
+                   help="--scenario: answer the first S seconds of SYNCs from the chair at rest, "
+                        "then start the scenario (time for a daemon to arm)")
     p.add_argument("--rate", type=float, default=None,
                    help="demo: SYNC rate (default 100 Hz); --scenario: the daemon's loop rate, one plant "
                         "period per SYNC (default 500 Hz)")
@@ -223,8 +226,10 @@ def run_scenario(args: argparse.Namespace) -> int:
     scen = get_scenario(args.scenario)
     rate = args.rate or 500.0
     config = BusConfig(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
+    if not 0.0 <= args.hold <= 600.0:
+        raise ParameterError("--hold", args.hold, "must be in [0, 600] s")
     chair = SimulatedChair(scen, config, clock_ns=time.monotonic_ns, dt=1.0 / rate, seed=args.seed,
-                           watchdog_s=args.watchdog)
+                           watchdog_s=args.watchdog, hold_syncs=round(args.hold * rate))
     apply_faults(chair.nodes, args.fault, config.bitrate)
     # The nodes stand in for microcontrollers, which do not pause: no garbage collection
     # of the start-up's objects in the middle of a run (measured in the vcan VM: the

@@ -60,7 +60,8 @@ class SimulatedChair:
     """Plant + nodes + their CAN port (any python-can interface)."""
 
     def __init__(self, scenario: Scenario, bus: BusConfig, *, clock_ns: Callable[[], int],
-                 dt: float, seed: int | None = None, watchdog_s: float = 0.1) -> None:
+                 dt: float, seed: int | None = None, watchdog_s: float = 0.1,
+                 hold_syncs: int = 0) -> None:
         # the plant integrates in steps of at most 2 ms, whatever the loop rate
         self.sim = ChairSimulation(scenario, seed=seed, dt=dt, substeps=max(2, math.ceil(dt / 0.002 - 1e-9)))
         self.source = PlantSource(self.sim)
@@ -70,6 +71,9 @@ class SimulatedChair:
         self.clock_ns = clock_ns
         self.sync_id = next(iter(self.nodes.nodes.values())).codec.message_id("SYNC")
         self.syncs = 0
+        # the first hold_syncs SYNCs are answered from the chair at rest at t = 0, without
+        # moving the plant: the scenario starts once a daemon in real time had time to arm
+        self.hold_syncs = hold_syncs
         self.sent = 0
         self.send_failures = 0
 
@@ -90,7 +94,8 @@ class SimulatedChair:
                     else:
                         self.send_failures += 1
                 if rx.arbitration_id == self.sync_id:
-                    self.source.advance()
+                    if self.syncs >= self.hold_syncs:
+                        self.source.advance()
                     self.syncs += 1
             # Handling takes time (the plant's period: milliseconds in the emulated VM):
             # take what arrived meanwhile before the nodes look at their timers, as a real

@@ -1,7 +1,7 @@
 """The daemon and the simulated chair as two processes on vcan, as on the chair:
 
-    hfmcd sim --scenario level --interface socketcan --channel vcan0 --rate 50
-    hfmcd run --interface socketcan --channel vcan0 --config <50 Hz> --duration 8 \
+    hfmcd sim --scenario level --interface socketcan --channel vcan0 --rate 50 --hold 3
+    hfmcd run --interface socketcan --channel vcan0 --config <50 Hz> --duration 10 \
               --mode conventional --no-record
 
 with ``candump -L vcan0`` capturing the bus beside them: everything is checked on the
@@ -32,13 +32,13 @@ from hfmcd.types import MotorMode, MotorState, SafetyState
 pytestmark = pytest.mark.socketcan
 
 RATE_HZ = 50
-RUN_S = 8.0          # arming (1 s of fresh nodes) and six seconds of assisted strokes
+RUN_S = 10.0         # the hold (3 s), then the level scenario's first 7 s: assisted strokes
 # The real-time setup a chair would have: the loop SCHED_FIFO on CPU 0, the simulated
-# chair (standing in for the nodes' own processors) on CPU 1, so that neither preempts the
-# other in the VM's two CPUs. Timing relaxed to what the VM holds: measured there, the
-# daemon computes 8-26 ms of a 20 ms period and the chair answers a SYNC after 4-9 ms
-# (p50; p99 up to 25 ms) depending on the host's load (Python ~15x slower than on the
-# host), so a wake-up counts as late only after a whole period, the loop-overrun
+# chair (standing in for the nodes' own processors, which never wait for anyone) SCHED_FIFO
+# on CPU 1, so that neither is preempted by the other or by candump in the VM's two CPUs.
+# Timing relaxed to what the VM holds: measured there, the daemon computes 8-26 ms of a
+# 20 ms period and the chair answers a SYNC after 4-9 ms (p50; p99 up to 25 ms) depending
+# on the host's load (Python ~15x slower than on the host), so a wake-up counts as late only after a whole period, the loop-overrun
 # interlocks stop at 0.5 s and fault at 2 s of consecutive overruns instead of 0.1 / 0.4 s,
 # and a node is stale after 4 periods without an answer (80 ms; it must stay under the
 # motor-lost time, 100 ms) instead of 3.
@@ -53,6 +53,11 @@ safety: {{overrun_stop_count: 25, overrun_fault_count: 100, stale_periods: 4}}
 realtime: {{sched_fifo_priority: 50, cpu: 0}}
 """
 WATCHDOG_S = 0.1
+# The level rider pushes from 1 s of chair time on, and the daemon arms only after 1 s of
+# every node fresh with the chair at rest: a disturbed first second in the VM (a few late
+# answers) and the chair is rolling before the daemon armed, which then never arms. So the
+# chair stands still for the first 3 s of SYNCs, then the scenario starts.
+HOLD_S = 3.0
 
 
 def run_both(work: Path, config: Path, health_ids: set[int]) -> tuple[Process, Process, Capture]:
@@ -63,9 +68,10 @@ def run_both(work: Path, config: Path, health_ids: set[int]) -> tuple[Process, P
         capture.wait_ready()
         # the chair first: its plant only moves on a SYNC, so it may wait for the daemon;
         # the daemon then starts against nodes that are there (health frames at 10 Hz)
-        sim = Process("sim", ["taskset", "-c", "1", *hfmcd("sim", "--scenario", "level", "--interface",
+        sim = Process("sim", ["chrt", "-f", "40", "taskset", "-c", "1", *hfmcd("sim", "--scenario", "level", "--interface",
                                                             "socketcan", "--channel", VCAN, "--rate",
-                                                            str(RATE_HZ), "--watchdog", str(WATCHDOG_S))],
+                                                            str(RATE_HZ), "--watchdog", str(WATCHDOG_S),
+                                                            "--hold", str(HOLD_S))],
                       work)
         procs.append(sim)
         capture.wait_for("the simulated motors' health frames",
