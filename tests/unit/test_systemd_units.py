@@ -2,7 +2,7 @@
 the directives the daemon depends on; the sysusers file passes `systemd-sysusers --dry-run`.
 
 verify checks that ExecStart's binary exists, so it runs against a scratch root holding
-this machine's unit library, a stub /usr/bin/hfmcd and ip: the units are checked as they
+this machine's unit library, a stub /opt/hfmcd/bin/hfmcd and ip: the units are checked as they
 would be once installed. Any output (systemd prints unknown keys as warnings but still
 exits 0) counts as a failure.
 """
@@ -43,7 +43,7 @@ def scratch_root(tmp_path_factory):
         pytest.skip("this machine has no systemd unit library to verify against")
     root = tmp_path_factory.mktemp("root")
     shutil.copytree(system, root / "usr/lib/systemd/system", symlinks=True)
-    for binary in ("usr/bin/hfmcd", "usr/sbin/ip"):
+    for binary in ("opt/hfmcd/bin/hfmcd", "usr/sbin/ip"):
         stub = root / binary
         stub.parent.mkdir(parents=True, exist_ok=True)
         stub.write_text("#!/bin/sh\n")
@@ -101,7 +101,7 @@ def test_service_keeps_what_the_daemon_depends_on():
         assert one.get(key, "no") == "no"
     assert "/dev/cpu_dma_latency rw" in d["DeviceAllow"]
     argv = one["ExecStart"].split()
-    assert argv[:2] == ["/usr/bin/hfmcd", "run"]
+    assert argv[:2] == ["/opt/hfmcd/bin/hfmcd", "run"]
     assert argv[argv.index("--socket") + 1] == DEFAULT_SOCKET_PATH
     assert argv[argv.index("--config") + 1] == DEFAULT_CONFIG_PATH
     assert DEFAULT_SOCKET_PATH.startswith("/run/" + one["RuntimeDirectory"] + "/")
@@ -113,3 +113,13 @@ def test_can0_comes_up_at_1_mbit_with_automatic_restart():
     oneshot = directives(UNITS / "hfmcd-can@.service")
     assert oneshot["Environment"] == ["BITRATE=1000000 RESTART_MS=100"]
     assert any("bitrate ${BITRATE} restart-ms ${RESTART_MS}" in c for c in oneshot["ExecStart"])
+
+
+def test_the_installed_configuration_template_loads_and_keeps_the_defaults():
+    # systemd/hfmcd.yaml is what the README installs as /etc/hfmcd/hfmcd.yaml: it must load
+    # without a refusal, and the values it writes out must be the defaults (the template
+    # shows where a chair's values go; it must not quietly change one)
+    from hfmcd.params.store import load_config
+    from hfmcd.params.tunables import TUNABLES
+    params = load_config(UNITS / "hfmcd.yaml", TUNABLES)
+    assert params == TUNABLES.defaults()
