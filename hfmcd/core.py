@@ -24,10 +24,20 @@ Tip-over protection (4.7) gives an assist ratio α ∈ [0, α_max]; the core app
 factor α/α_max on every forward contribution (feedforward, sensorless, one-hand and the
 forward attenuation, which pushes uphill on a slope), not on the lateral feedback, whose
 torques sum to zero and do not pitch the body.
+
+Calibration. The calibrated offsets (``CoreConfig.correction``, from ``hfmcd calibrate``)
+come off the tick's readings before step 1 (:mod:`hfmcd.estimation.sensor_correction`),
+so every block, the safety interlocks included, sees corrected values, while the record
+keeps what the bus said. Until a calibration exists (``calibrated`` false: the parameters
+``calibration.done`` and ``calibration.override`` both false) the assist is not allowed:
+the core runs every block with the effective assist mode OFF, which keeps the safety
+machine in STANDBY (it arms only with a mode other than OFF), and says why in the
+decision's reason (:data:`NOT_CALIBRATED_REASON`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from collections.abc import Iterator
@@ -67,6 +77,7 @@ from hfmcd.estimation import (
     SpeedObserverConfig,
     counts_to_rad,
 )
+from hfmcd.estimation.sensor_correction import SensorCorrection
 from hfmcd.safety import SafetyConfig, SafetyDecision, SafetyInputs, SafetyMonitor, advance_staleness
 from hfmcd.safety.inputs import NEVER_SEEN
 from hfmcd.types import (
@@ -75,12 +86,16 @@ from hfmcd.types import (
     ChairModel,
     MotorMode,
     NodeId,
+    OperatorRequest,
     SafetyState,
     TickInput,
 )
 
 LATERAL_TYPES = ("none", "force", "position")
 _ATTENUATED = frozenset({AssistMode.CONVENTIONAL, AssistMode.ONE_HAND})  # modes running fig. 4.5
+#: The STANDBY reason while an assist is asked for on a chair without a calibration.
+NOT_CALIBRATED_REASON = ("not calibrated: assist withheld; run `hfmcd calibrate` (chair at rest, "
+                         "level, hands off), or set calibration.override true to drive without")
 
 
 @dataclass(frozen=True)
@@ -111,6 +126,8 @@ class CoreConfig:
     safety: SafetyConfig | None = None
     max_torque_nm: float = 30.0
     max_torque_rate_nm_s: float = 300.0
+    correction: SensorCorrection = field(default_factory=SensorCorrection)
+    calibrated: bool = True       # False: no assist (module docstring); the daemon maps the parameters
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dt, float) and 1e-4 <= self.dt <= 0.05):
@@ -121,6 +138,10 @@ class CoreConfig:
             raise ParameterError("max_torque_nm", self.max_torque_nm, "must be in (0, 80] N·m")
         if not (0.0 < self.max_torque_rate_nm_s <= 10_000.0):
             raise ParameterError("max_torque_rate_nm_s", self.max_torque_rate_nm_s, "must be in (0, 10000] N·m/s")
+        if not isinstance(self.correction, SensorCorrection):
+            raise ParameterError("correction", self.correction, "must be a SensorCorrection")
+        if not isinstance(self.calibrated, bool):
+            raise ParameterError("calibrated", self.calibrated, "must be true or false")
 
 
 class Estimate(NamedTuple):
@@ -211,6 +232,8 @@ class Core:
         chair = c.chair
         self.r = chair.wheel_radius_m
         self.track = chair.track_m
+        self.correction = None if c.correction.identity else c.correction
+        self.calibrated = c.calibrated
         self.counts_per_rev = chair.encoder_counts_per_rev
         self.unwrap = EncoderUnwrapper()
         J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
@@ -301,6 +324,8 @@ class Core:
     # -- one period ----------------------------------------------------------------------
 
     def step(self, s: CoreState, t: TickInput) -> tuple[CoreState, TickOutput]:
+        if self.correction is not None:
+            t = self.correction.apply(t)     # calibrated offsets off, before anything uses them
         valid = t.valid
         mot_l, mot_r = valid[NodeId.MOTOR_L], valid[NodeId.MOTOR_R]
         rims_ok = valid[NodeId.RIM_L] and valid[NodeId.RIM_R]
@@ -351,6 +376,9 @@ class Core:
 
         # 2. control -------------------------------------------------------------------
         mode = t.request.assist_mode
+        gated = mode != AssistMode.OFF and not self.calibrated
+        if gated:
+            mode = AssistMode.OFF            # no calibration: no assist (module docstring)
         if mode != s.mode:
             if s.mode == AssistMode.OFF or mode == AssistMode.OFF:
                 s = self._reset_controllers(s, est.theta_dot_rad_s, om_l, om_r, heading)
@@ -405,7 +433,12 @@ class Core:
             t, stale, speed_m_s=est.velocity_m_s, pitch_rad=est.phi_rad,
             pitch_rate_rad_s=phi_dot, slope_rad=slope, rider_torque_est_nm=rider_est,
             torque_limited=s.last_limited)
+        if gated:
+            req = t.request
+            inputs = dataclasses.replace(inputs, request=OperatorRequest(AssistMode.OFF, req.reset, req.stop))
         safety_state, decision = self.safety.update(s.safety, inputs, t.tick)
+        if gated and decision.state == SafetyState.STANDBY:
+            decision = decision._replace(reason=NOT_CALIBRATED_REASON)
 
         # 4. limits, last --------------------------------------------------------------
         torque_mode = decision.motor_mode == MotorMode.TORQUE

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
+from hfmcd.cli.args import seconds
 from hfmcd.cli.main import EXIT_FAILURE, EXIT_NOT_RUNNING, EXIT_OK, EXIT_PERMISSION
 from hfmcd.ipc.client import ControlClient, DaemonNotRunning, DaemonTimeout, PermissionDenied, RequestRefused
 from hfmcd.ipc.protocol import DEFAULT_SOCKET_PATH, SOCKET_ENV
@@ -37,23 +37,13 @@ def add_socket_option(parser: argparse.ArgumentParser) -> None:
                         help=f"control socket (default: ${SOCKET_ENV}, else {DEFAULT_SOCKET_PATH})")
 
 
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a number of seconds > 0")
-    return v
-
-
 def register(subparsers: Any) -> None:
     """Add all of COMMANDS (once, whichever SUBCOMMANDS entry names this module)."""
     if "status" in subparsers.choices:
         return
     common = argparse.ArgumentParser(add_help=False)
     add_socket_option(common)
-    common.add_argument("--timeout", type=_seconds, default=2.0, metavar="SECONDS",
+    common.add_argument("--timeout", type=seconds, default=2.0, metavar="SECONDS",
                         help="how long to wait for the daemon's reply (default 2)")
 
     def leaf(sub: Any, name: str, help_: str, func: Callable[..., int]) -> argparse.ArgumentParser:
@@ -63,7 +53,7 @@ def register(subparsers: Any) -> None:
 
     st = leaf(subparsers, "status", "safety state, faults, assist mode, nodes, estimate, loop timing, record", cmd_status)
     st.add_argument("--json", action="store_true", help="the daemon's status reply as JSON")
-    st.add_argument("--watch", type=_seconds, nargs="?", const=1.0, default=None, metavar="SECONDS",
+    st.add_argument("--watch", type=seconds, nargs="?", const=1.0, default=None, metavar="SECONDS",
                     help="repeat every SECONDS (default 1) until interrupted")
 
     pp = subparsers.add_parser("param", help="list, get, set, save and compare parameters",
@@ -95,11 +85,12 @@ def register(subparsers: Any) -> None:
 
 # -- running a request -------------------------------------------------------------------
 
-def _call(args: argparse.Namespace, cmd: str, show: Callable[[Any], None], **req: Any) -> int:
-    """One request; its result to ``show``; each failure to its exit status and message."""
+def with_client(args: argparse.Namespace, body: Callable[[ControlClient], int]) -> int:
+    """``body(client)`` on a connection to the daemon; each failure to its exit status and
+    message (shared with hfmcd.cli.commission)."""
     try:
         with ControlClient(args.socket, timeout_s=args.timeout) as client:
-            result = client.request(cmd, **req)
+            return body(client)
     except DaemonNotRunning as exc:
         return _fail(args, exc, EXIT_NOT_RUNNING)
     except PermissionDenied as exc:
@@ -108,8 +99,14 @@ def _call(args: argparse.Namespace, cmd: str, show: Callable[[Any], None], **req
         return _fail(args, f"refused ({exc.code}): {exc.message}", EXIT_FAILURE)
     except DaemonTimeout as exc:
         return _fail(args, exc, EXIT_FAILURE)
-    show(result)
-    return EXIT_OK
+
+
+def _call(args: argparse.Namespace, cmd: str, show: Callable[[Any], None], **req: Any) -> int:
+    """One request; its result to ``show``."""
+    def body(client: ControlClient) -> int:
+        show(client.request(cmd, **req))
+        return EXIT_OK
+    return with_client(args, body)
 
 
 def _fail(args: argparse.Namespace, message: object, status: int) -> int:

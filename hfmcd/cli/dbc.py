@@ -14,25 +14,15 @@ admissible bound.
 from __future__ import annotations
 
 import argparse
-import math
 from typing import Any
 
+from hfmcd.cli.args import positive
 from hfmcd.errors import ProtocolError
 from hfmcd.protocol import MAX_BUS_LOAD, Codec, bus_load
 from hfmcd.protocol.check import differences, edge_payloads
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a finite number > 0")
-    return value
 
 
 def _bitrate(text: str) -> int:
@@ -46,7 +36,7 @@ def _bitrate(text: str) -> int:
 
 
 def _fraction(text: str) -> float:
-    value = _positive(text)
+    value = positive(text)
     if value > 1:
         raise argparse.ArgumentTypeError(f"{text} must be in (0, 1]")
     return value
@@ -63,7 +53,7 @@ def register(subparsers: Any) -> None:
     c.set_defaults(func=cmd_check)
 
     ld = sub.add_parser("load", help="bus load of one control period's frames")
-    ld.add_argument("--rate", type=_positive, required=True, metavar="HZ", help="control loop rate")
+    ld.add_argument("--rate", type=positive, required=True, metavar="HZ", help="control loop rate")
     ld.add_argument("--bitrate", type=_bitrate, required=True, metavar="BPS", help="CAN bit rate")
     ld.add_argument("--max-load", type=_fraction, default=MAX_BUS_LOAD, metavar="FRACTION",
                     help=f"admissible bus load (default {MAX_BUS_LOAD})")

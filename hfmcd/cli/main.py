@@ -40,6 +40,7 @@ SUBCOMMANDS = {
     "play": "hfmcd.cli.play",
     "log": "hfmcd.cli.log",
     "design": "hfmcd.cli.design",
+    "calibrate": "hfmcd.cli.commission",     # also registers identify
 }
 
 

@@ -34,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="assist mode at start (default: assist.default_mode; with --sim conventional, "
                         "one_hand for the one-hand scenario)")
     p.add_argument("--seed", type=int, help="seed of the simulated chair's noise")
+    p.add_argument("--uncalibrated", action="store_true",
+                   help="with --sim: do not take the simulated sensors' truth as the chair's calibration "
+                        "(then `hfmcd calibrate` does it, as on a new chair)")
     p.add_argument("--realtime", action="store_true",
                    help="with --sim: run in real time (the loop's clock, timing and real-time setup "
                         "as on the chair) instead of as fast as the CPU allows")
@@ -77,9 +80,20 @@ def main(args: argparse.Namespace) -> int:
         cpu_affinity=() if params["realtime.cpu"] < 0 else (params["realtime.cpu"],),
         cpu_dma_latency_us=None if params["realtime.cpu_dma_latency_us"] < 0 else params["realtime.cpu_dma_latency_us"],
         gc_freeze=params["realtime.gc_freeze"])
-    opt = DaemonOptions(realtime=rt,
+    sim = args.sim
+    if sim is not None and args.duration is not None:
+        from dataclasses import replace
+
+        from hfmcd.sim.scenarios import scenario
+
+        base = scenario(sim)
+        if args.duration > base.duration_s:
+            # a longer run than the scenario: the rider's pattern carries on (hands off,
+            # for standstill), so that a simulated chair can be commissioned at leisure
+            sim = replace(base, duration_s=args.duration)
+    opt = DaemonOptions(realtime=rt, sim_calibrated=not args.uncalibrated,
         params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
-        sim_scenario=args.sim, seed=args.seed, sim_realtime=args.realtime,
+        sim_scenario=sim, seed=args.seed, sim_realtime=args.realtime,
         mode=AssistMode[args.mode.upper()] if args.mode else None,
         # a simulated chair gets a control socket only when asked for one: the default
         # /run/hfmcd is the service's (RuntimeDirectory) and not writable from a login shell

@@ -70,6 +70,8 @@ class Arg:
 
 _STR = Arg((str,), what="a string")
 _SCALAR = Arg((str, int, float, bool), what="a number, string or boolean")
+_SECONDS = Arg((int, float), required=False, what="a number of seconds")
+_BOOL = Arg((bool,), what="true or false")
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,8 +98,15 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("mode", Privilege.WRITE, "select the assist mode", {"mode": _STR}),
     Command("reset", Privilege.WRITE, "clear a latched fault (only at standstill)"),
     Command("stop", Privilege.WRITE, "controlled stop, then the daemon exits"),
-    Command("calibrate", Privilege.WRITE, "sensor calibration (issue 7)", open_args=True),
-    Command("identify", Privilege.WRITE, "model identification run (issue 7)", open_args=True),
+    Command("calibrate", Privilege.WRITE, "start the sensor calibration (STANDBY, chair at rest, level, hands off)",
+            {"window_s": _SECONDS}),
+    Command("calibrate.status", Privilege.READ, "the running or last calibration: progress, result or refusal"),
+    Command("identify", Privilege.WRITE, "start the model identification: the motors move the chair about 1 m "
+            "(STANDBY, calibrated, level floor, hands off)"),
+    Command("identify.status", Privilege.READ, "the running or last identification: progress, estimates, proposal"),
+    Command("identify.apply", Privilege.WRITE, "apply the last identification's proposal (STANDBY)",
+            {"confirm": _BOOL}),
+    Command("commission.cancel", Privilege.WRITE, "stop the running calibration or identification (torque zero)"),
 )}
 
 _REQUEST_KEYS = frozenset({"id", "cmd", "args"})

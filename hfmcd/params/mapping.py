@@ -16,6 +16,7 @@ from hfmcd.control import (
 )
 from hfmcd.core import LATERAL_TYPES, CoreConfig
 from hfmcd.estimation import ObserverConfig, SituationConfig
+from hfmcd.estimation.sensor_correction import SensorCorrection
 from hfmcd.params.schema import ParamSet
 from hfmcd.params.tunables import TUNABLES
 from hfmcd.safety import SafetyConfig
@@ -29,6 +30,19 @@ def default_params() -> ParamSet:
 def _group(p: Mapping[str, Any], group: str) -> dict[str, Any]:
     prefix = group + "."
     return {k[len(prefix):]: v for k, v in p.items() if k.startswith(prefix)}
+
+
+def sensor_correction(p: ParamSet) -> SensorCorrection:
+    """The calibrated offsets of the ``imu.*`` and ``rim.*`` parameters."""
+    return SensorCorrection(
+        pitch_gyro_bias_rad_s=p["imu.pitch_gyro_bias_rad_s"], yaw_gyro_bias_rad_s=p["imu.yaw_gyro_bias_rad_s"],
+        mount_pitch_rad=p["imu.mount_pitch_rad"], accel_z_offset_m_s2=p["imu.accel_z_offset_m_s2"],
+        rim_offset_l_nm=p["rim.offset_l_nm"], rim_offset_r_nm=p["rim.offset_r_nm"])
+
+
+def is_calibrated(p: ParamSet) -> bool:
+    """The assist may run: a calibration exists or the operator overrode the need for one."""
+    return bool(p["calibration.done"] or p["calibration.override"])
 
 
 def core_config(p: ParamSet) -> CoreConfig:
@@ -70,4 +84,6 @@ def core_config(p: ParamSet) -> CoreConfig:
         safety=SafetyConfig(dt_s=dt, **s),
         max_torque_nm=p["limits.max_torque_nm"],
         max_torque_rate_nm_s=p["limits.max_torque_rate_nm_s"],
+        correction=sensor_correction(p),
+        calibrated=is_calibrated(p),
     )

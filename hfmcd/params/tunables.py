@@ -40,6 +40,15 @@ TUNABLES = Schema([
     _p("chair.B_phi", float, 5.0, 0.0, 100.0, "N·m·s/rad", "body pitch damping (3.8)"),
     _p("chair.phi0_rad", float, 0.20, 0.02, 0.5, "rad", "pitch at which the centre of gravity is above the axle (4.5)"),
     _p("chair.encoder_counts_per_rev", int, 4096, 16, 65535, "counts", "motor encoder counts per wheel revolution"),
+    # calibration (hfmcd calibrate; docs/commissioning.md) ----------------------------------
+    _p("imu.pitch_gyro_bias_rad_s", float, 0.0, -0.1, 0.1, "rad/s", "calibrated pitch gyro bias, subtracted before the observer"),
+    _p("imu.yaw_gyro_bias_rad_s", float, 0.0, -0.1, 0.1, "rad/s", "calibrated yaw gyro bias, subtracted"),
+    _p("imu.mount_pitch_rad", float, 0.0, -0.5, 0.5, "rad", "effective IMU mounting pitch (x offset folded in): a_x, a_z rotated by −m"),
+    _p("imu.accel_z_offset_m_s2", float, 0.0, -0.5, 0.5, "m/s²", "accelerometer z offset, removed before the rotation"),
+    _p("rim.offset_l_nm", float, 0.0, -5.0, 5.0, "N·m", "left rim sensor zero offset, subtracted"),
+    _p("rim.offset_r_nm", float, 0.0, -5.0, 5.0, "N·m", "right rim sensor zero offset, subtracted"),
+    _p("calibration.done", bool, False, None, None, "", "the imu.* and rim.* values come from a calibration; without it (or the override) no assist"),
+    _p("calibration.override", bool, False, None, None, "", "allow the assist without a calibration (the operator's explicit choice)"),
     # observer (3.18), (3.19) --------------------------------------------------------------
     _p("observer.Q_theta_dot", float, 1e-4, 0.0, 1e6, "(rad/s²)²·s", "process noise on θ̈ (3.18)"),
     _p("observer.Q_phi_dot", float, 1e-4, 0.0, 1e6, "(rad/s²)²·s", "process noise on φ̈ (3.18)"),

@@ -22,14 +22,14 @@ import math
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from hfmcd import __version__
 from hfmcd.bus import BusConfig, open_bus, rx_budget
 from hfmcd.core import build_core
 from hfmcd.errors import ConfigError
-from hfmcd.params.mapping import core_config
+from hfmcd.params.mapping import core_config, is_calibrated
 from hfmcd.params.schema import ParamSet
 from hfmcd.protocol import Codec, bus_load
 from hfmcd.record import Recorder, RecorderConfig, standard_metadata
@@ -37,7 +37,7 @@ from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
 from hfmcd.sim.scenarios import Scenario
-from hfmcd.types import AssistMode, SafetyState
+from hfmcd.types import GRAVITY_M_S2, AssistMode, SafetyState
 
 log = logging.getLogger("hfmcd.daemon")
 
@@ -63,6 +63,7 @@ class DaemonOptions:
     state_dir: str | None = None               # params.yaml and profiles/ (None: param save refused)
     shutdown_max_s: float = SHUTDOWN_MAX_S      # longest controlled stop before DISABLED
     sim_realtime: bool = False   # --sim in real time (MonotonicClock), not as fast as it goes
+    sim_calibrated: bool = True  # --sim: the simulated sensors' truth is the chair's calibration
 
 
 @dataclass
@@ -125,6 +126,31 @@ def check_rate(rate_hz: float, bitrate: int, codec: Codec) -> None:
             f"need {load.load:.1%} of it; the most is {load.max_rate_hz:.0f} Hz (see `hfmcd dbc load`)")
 
 
+def simulated_calibration(sensors: object | None = None) -> dict[str, object]:
+    """The calibration parameters of the simulated chair: its sensors' truth
+    (:class:`hfmcd.sim.sensors.SensorParameters`, the defaults the simulated chair is built
+    with), and ``calibration.done``. The accelerometer's x bias is folded into the
+    mounting pitch as the calibration does (docs/commissioning.md); a gyro's walk is left
+    to the core's standstill estimator, as on a real chair."""
+    from hfmcd.sim.sensors import SensorParameters
+
+    p = sensors if sensors is not None else SensorParameters()
+    assert isinstance(p, SensorParameters)
+    bx, bz = p.accel_bias_m_s2
+    return {"imu.pitch_gyro_bias_rad_s": p.pitch_gyro.bias_rad_s, "imu.yaw_gyro_bias_rad_s": p.yaw_gyro.bias_rad_s,
+            "imu.mount_pitch_rad": p.imu_mount_pitch_rad + math.asin(max(-1.0, min(1.0, bx / GRAVITY_M_S2))),
+            "imu.accel_z_offset_m_s2": bz, "rim.offset_l_nm": p.rim_torque_offset_nm[0],
+            "rim.offset_r_nm": p.rim_torque_offset_nm[1], "calibration.done": True}
+
+
+def with_simulated_calibration(params: ParamSet) -> ParamSet:
+    """``params`` with the simulated chair's calibration, unless it has one already (a
+    calibration saved by ``param save``) or the override is set."""
+    if params["calibration.done"] or params["calibration.override"]:
+        return params
+    return params.with_changes(simulated_calibration())
+
+
 def default_mode(params: ParamSet, scenario: str | None) -> AssistMode:
     if scenario is not None and scenario.startswith("one-hand"):
         return AssistMode.ONE_HAND
@@ -169,6 +195,12 @@ class Session:
     injecting faults into ``chair.nodes`` or ``chair.port``; :func:`run_daemon` runs it."""
 
     def __init__(self, opt: DaemonOptions) -> None:
+        if opt.sim_scenario is not None and opt.sim_calibrated:
+            # the simulated chair's sensors are known: it is calibrated by construction
+            # (docs/commissioning.md); ``sim_calibrated=False`` (--uncalibrated) leaves it to
+            # `hfmcd calibrate`
+            opt = replace(opt, params=with_simulated_calibration(opt.params),
+                          etc_params=with_simulated_calibration(opt.etc_params) if opt.etc_params else None)
         params = opt.params
         self.options = opt
         self.codec = codec = Codec.load()
@@ -217,7 +249,10 @@ class Session:
             rx_budget=rx_budget(params["bus.bitrate"], 1.0 / rate),
             overrun_fraction=params["loop.overrun_fraction"],
             between=self.chair.advance if self.chair else None)
-        self.loop.set_mode(opt.mode if opt.mode is not None else default_mode(params, self.scenario_name))
+        mode = opt.mode if opt.mode is not None else default_mode(params, self.scenario_name)
+        if opt.mode is None and not is_calibrated(params):
+            mode = AssistMode.OFF      # a chair without a calibration starts with the assist off
+        self.loop.set_mode(mode)
         self.summary = RunSummary()
 
     def step(self):
@@ -294,6 +329,7 @@ def run_daemon(opt: DaemonOptions) -> RunSummary:
     notifier = Notifier.from_environment(unset=True)   # before Session: the record writer must not inherit it
     session = Session(opt)
     try:
+        opt = session.options
         service = ControlService.attach(session, socket_path=opt.socket_path,
                                         etc_params=opt.etc_params or opt.params,
                                         state_dir=Path(opt.state_dir) if opt.state_dir else None,

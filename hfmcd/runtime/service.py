@@ -28,6 +28,15 @@ safety monitor's memory and the node freshness, and restarts the start-up wait: 
 assist in STANDBY nothing is lost but that wait. Every change, and every refused write, is
 recorded on `/params` with the tick it applies from and the peer who asked.
 
+Commissioning (``calibrate``, ``identify``; :mod:`hfmcd.runtime.commissioning`). A run
+needs STANDBY; the service selects assist mode OFF for it and puts the run in the loop's
+core seat, so it sees every period's input in that period; while it lasts, mode changes,
+parameter writes and profile loads are refused. Once it is over the real core is back
+and a calibration's values are applied through :meth:`ControlService.apply` (recorded on
+`/params`, kept by ``param save``) with ``calibration.done`` true; an identification's
+proposal waits for ``identify.apply`` with ``confirm: true``. Without a calibration (or
+``calibration.override``) ``mode`` refuses every assisting mode, with the reason.
+
 Files (``param.save``, profiles) are read and written by one worker thread, answered with
 a :class:`PendingReply` once done: an fsync can take tens of milliseconds (12-19 ms on
 this VM), which the loop cannot wait for. The worker only touches immutable ParamSets.
@@ -41,19 +50,23 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from hfmcd.core import Core, CoreState, build_core
+from hfmcd.commissioning import CalibrationSession, IdentificationSession
+from hfmcd.core import NOT_CALIBRATED_REASON, Core, CoreState, build_core
 from hfmcd.errors import ConfigError, ParameterError
 from hfmcd.ipc.commands import apply_changes, param_diff, param_get, param_list, param_set
 from hfmcd.ipc.peercred import Peer
 from hfmcd.ipc.protocol import EncodedJSON, ErrorCode, Request, RequestRefused
 from hfmcd.ipc.server import ControlServer, PeerLookup, PendingReply
-from hfmcd.params.mapping import core_config
+from hfmcd.params.mapping import core_config, is_calibrated
 from hfmcd.params.schema import ParamSet, When
 from hfmcd.params.store import (
     PROFILES_DIR_NAME, SAVED_PARAMS_NAME, ConfigProblems, check_profile_name, list_profiles, load_profile, save_config,
     save_profile,
 )
 from hfmcd.record import channels as ch
+from hfmcd.runtime.commissioning import (
+    CALIBRATE, IDENTIFY, CommissioningRun, calibration_config, identification_config,
+)
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.systemd import Notifier, WatchdogPacer
 from hfmcd.safety.inputs import NEVER_SEEN
@@ -64,7 +77,10 @@ log = logging.getLogger("hfmcd.service")
 MODES = {m.name.lower(): m for m in AssistMode}
 _LATCHED = (SafetyState.FAULT, SafetyState.ESTOP)
 WATCHDOG_FRACTION = 0.5   # sd_watchdog_enabled(3): ping at half the interval
-STATUS_MAX_AGE_NS = 10_000_000   # a status answered to many clients is rebuilt every 10 ms
+STATUS_MAX_AGE_NS = 10_000_000
+# the calibration's averaging window: at least 0.5 s (250 samples at 500 Hz: standard errors
+# within 1.5x the default's), at most 30 s (the gyro bias walks: 2e-4·√(30/3) = 6e-4 rad/s)
+MIN_WINDOW_S, MAX_WINDOW_S = 0.5, 30.0   # a status answered to many clients is rebuilt every 10 ms
 
 
 class ControlService:
@@ -112,7 +128,13 @@ class ControlService:
             "param.save": self._save, "param.save_profile": self._save_profile,
             "param.load_profile": self._load_profile, "mode": self._mode, "reset": self._reset,
             "stop": self._stop_cmd,
+            "calibrate": self._calibrate, "identify": self._identify,
+            "calibrate.status": lambda _r, _p: self._run_status(CALIBRATE),
+            "identify.status": lambda _r, _p: self._run_status(IDENTIFY),
+            "identify.apply": self._identify_apply, "commission.cancel": self._cancel,
         }
+        self.run: CommissioningRun | None = None          # the calibration or identification running
+        self.last_runs: dict[str, CommissioningRun] = {}  # the latest of each kind
         self.server = server_factory(self._handle) if server_factory is not None else None
         self._chained = loop.on_tick
 
@@ -175,6 +197,8 @@ class ControlService:
                 self._finish_jobs()
             if self._resets:
                 self._finish_resets()
+            if self.run is not None and self.run.terminal:
+                self._finish_run()
             if self.server is not None:
                 self.server.poll(now, budget_requests=self.budget_requests, budget_ns=self.budget_ns)
             self._notify(now)
@@ -283,6 +307,10 @@ class ControlService:
         snap = loop.timing.snapshot()
         result["loop"] = {"rate_hz": 1e9 / self.period_ns, **{f: getattr(snap, f) for f in snap.__slots__}}
         result["record"] = self._record_status()
+        result["calibrated"] = {"done": self.params["calibration.done"],
+                                "override": self.params["calibration.override"]}
+        if self.run is not None:
+            result["commissioning"] = {k: v for k, v in self.run.describe().items() if k != "result"}
         result["params"] = {"differ_from_configuration": self._differ_count(),
                             "saved_to": str(self.params_path) if self.params_path else None}
         result["ipc"] = self.server.stats() if self.server is not None else None
@@ -316,6 +344,7 @@ class ControlService:
         name, value = req.args["name"], req.args["value"]
         standby, state = self._standby()
         try:
+            self._not_commissioning("param set")
             new, result = param_set(self.params, name, value, standby=standby, state=state)
             if result["changed"]:
                 self.apply(new, "param.set", peer)
@@ -458,6 +487,13 @@ class ControlService:
             standby, state = self._standby()
             source = f"param.load_profile {name}"
             try:
+                self._not_commissioning("param load")
+                if not standby:
+                    # a profile is a rider's whole set: never swapped under a rider, live
+                    # parameters included (issue 7)
+                    raise RequestRefused(ErrorCode.REFUSED, f"param load {name}: a rider profile loads only in "
+                                         f"STANDBY (now {state}): select assist mode off and wait for STANDBY",
+                                         {"state": state})
                 changes = self.apply(apply_changes(current, wanted, standby=standby, state=state), source, peer)
             except (ParameterError, RequestRefused) as exc:
                 self._record_refusal(source, {k: {"old": current[k], "new": w} for k, w in wanted.items()}, exc, peer)
@@ -481,6 +517,11 @@ class ControlService:
         if mode is None:
             raise ParameterError("mode", wanted, f"must be one of {', '.join(MODES)}")
         old = self.loop.request.assist_mode
+        if mode != old:
+            self._not_commissioning("mode")
+        if mode != AssistMode.OFF and not is_calibrated(self.params):
+            raise RequestRefused(ErrorCode.REFUSED, f"assist mode {mode.name.lower()} refused: {NOT_CALIBRATED_REASON}",
+                                 {"calibration.done": False, "calibration.override": False})
         self.loop.set_mode(mode)
         if mode != old:
             log.info("assist mode %s -> %s from tick %d by %s", old.name, mode.name, self.loop.tick + 1,
@@ -514,6 +555,110 @@ class ControlService:
             else:
                 pending.resolve({"message": out.safety.reason, "cleared": True, "state": out.safety.state.name})
         self._resets = waiting
+
+    # -- commissioning -------------------------------------------------------------------
+
+    def _not_commissioning(self, what: str) -> None:
+        if self.run is not None:
+            raise RequestRefused(ErrorCode.REFUSED, f"{what}: refused while the {self.run.kind} is running "
+                                 "(`hfmcd status` shows it; `commission.cancel` stops it)", {"running": self.run.kind})
+
+    def _start_run(self, kind: str, peer: Peer) -> None:
+        """The checks every run shares, then assist mode OFF (STANDBY stays STANDBY)."""
+        self._not_commissioning(kind)
+        standby, state = self._standby()
+        if not standby:
+            raise RequestRefused(ErrorCode.REFUSED, f"{kind} needs STANDBY (now {state}): select assist mode off "
+                                 "and wait for STANDBY, at rest", {"state": state})
+        if self.loop.request.stop:
+            raise RequestRefused(ErrorCode.REFUSED, f"{kind}: the daemon is stopping")
+
+    def _begin(self, run: CommissioningRun) -> dict[str, Any]:
+        if self.loop.request.assist_mode != AssistMode.OFF:
+            self.loop.set_mode(AssistMode.OFF)
+        self.loop.core = run          # type: ignore[assignment]  # the run stands in for the core
+        self.run = run
+        self.last_runs[run.kind] = run
+        log.info("%s started at tick %d by %s", run.kind, run.start_tick, run.peer.describe() if run.peer else "?")
+        return {"message": f"{run.kind} started (assist mode off)", "kind": run.kind, "from_tick": run.start_tick}
+
+    def _calibrate(self, req: Request, peer: Peer) -> dict[str, Any]:
+        window = req.args.get("window_s")
+        if window is not None and not (MIN_WINDOW_S <= window <= MAX_WINDOW_S):
+            raise ParameterError("window_s", window, f"must be in [{MIN_WINDOW_S:g}, {MAX_WINDOW_S:g}] s")
+        self._start_run(CALIBRATE, peer)
+        cfg = calibration_config(self.params, self.period_ns * 1e-9, window)   # ParameterError names window_s
+        run = CommissioningRun(CALIBRATE, CalibrationSession(cfg), self.loop.core, tick=self.loop.tick + 1,
+                               max_torque_nm=0.0, peer=peer)
+        result = self._begin(run)
+        result.update(window_s=cfg.window_s, settle_s=cfg.settle_s)
+        return result
+
+    def _identify(self, _req: Request, peer: Peer) -> dict[str, Any]:
+        self._start_run(IDENTIFY, peer)
+        if not is_calibrated(self.params):
+            raise RequestRefused(ErrorCode.REFUSED, "identify needs a calibration first (the rider check is measured "
+                                 "from the rim zeros): run `hfmcd calibrate`, or set calibration.override")
+        cfg = identification_config(self.params, self.period_ns * 1e-9)
+        run = CommissioningRun(IDENTIFY, IdentificationSession(cfg), self.loop.core, tick=self.loop.tick + 1,
+                               max_torque_nm=self.params["limits.max_torque_nm"], peer=peer)
+        return self._begin(run)
+
+    def _run_status(self, kind: str) -> dict[str, Any] | None:
+        run = self.last_runs.get(kind)
+        return None if run is None else run.describe()
+
+    def _cancel(self, _req: Request, peer: Peer) -> dict[str, Any]:
+        run = self.run
+        if run is None:
+            return {"message": "nothing to cancel: no calibration or identification is running", "cancelled": False}
+        run.cancel(f"cancelled by {peer.describe()}")
+        return {"message": f"{run.kind} cancelled: torque zero from the next period", "cancelled": True,
+                "kind": run.kind}
+
+    def _finish_run(self) -> None:
+        """The run is over: the real core back in its seat, a calibration's result applied."""
+        run = self.run
+        assert run is not None
+        self.run = None
+        if self.loop.core is run:
+            self.loop.core = run.core
+        run.finished = True
+        st = run.describe()
+        log.info("%s ended at tick %s: %s", run.kind, run.end_tick, st["prompt"])
+        if run.kind == CALIBRATE and st["state"] == "DONE":
+            values = {**run.status.result.parameters(), "calibration.done": True}   # type: ignore[union-attr]
+            try:
+                new = apply_changes(self.params, values, standby=self._standby()[0], state=self._standby()[1])
+                run.applied = self.apply(new, "calibrate", run.peer)
+            except (ParameterError, RequestRefused) as exc:
+                run.apply_error = exc.message if isinstance(exc, RequestRefused) else str(exc)
+                self._record_refusal("calibrate", {k: {"old": self.params[k], "new": v} for k, v in values.items()},
+                                     exc, run.peer)
+
+    def _identify_apply(self, req: Request, peer: Peer) -> dict[str, Any]:
+        if req.args["confirm"] is not True:
+            raise RequestRefused(ErrorCode.REFUSED, "identify.apply needs confirm: true (the operator's confirmation)")
+        self._not_commissioning("identify.apply")
+        run = self.last_runs.get(IDENTIFY)
+        st = run.status if run is not None else None
+        if st is None or st.state.name != "DONE" or st.result is None or st.result.proposal is None:
+            raise RequestRefused(ErrorCode.REFUSED, "identify.apply: no finished identification with a proposal "
+                                 "(run `hfmcd identify` first)")
+        if run.applied is not None:   # type: ignore[union-attr]
+            raise RequestRefused(ErrorCode.REFUSED, "identify.apply: this proposal was applied already")
+        values = dict(st.result.proposal.parameters)
+        standby, state = self._standby()
+        try:
+            new = apply_changes(self.params, values, standby=standby, state=state)
+            changes = self.apply(new, "identify", peer)
+        except (ParameterError, RequestRefused) as exc:
+            self._record_refusal("identify", {k: {"old": self.params[k], "new": v} for k, v in values.items()},
+                                 exc, peer)
+            raise
+        run.applied = changes     # type: ignore[union-attr]
+        return {"message": f"identification applied: {len(changes)} parameter(s) changed "
+                           "('hfmcd param save' keeps them)", "changes": changes, "from_tick": self.loop.tick + 1}
 
     def _stop_cmd(self, _req: Request, peer: Peer) -> dict[str, Any]:
         log.info("stop requested by %s", peer.describe())

@@ -19,7 +19,7 @@ from hfmcd.params.mapping import core_config
 from hfmcd.params.schema import When
 from hfmcd.params.store import load_run_params
 from hfmcd.params.tunables import TUNABLES
-from hfmcd.runtime.daemon import DaemonOptions, Session
+from hfmcd.runtime.daemon import DaemonOptions, Session, simulated_calibration
 from hfmcd.sim.rider import HandsOff
 from hfmcd.types import AssistMode, MotorMode, SafetyState
 
@@ -141,7 +141,11 @@ def test_param_list_and_diff_show_a_change(served):
     assert rc == 0 and list(rows) == [spec.name for spec in TUNABLES]
     assert rows["limits.max_torque_nm"]["value"] == 12.0 and rows["limits.max_torque_nm"]["default"] == 30.0
     rc, out, _ = s.cli("param", "diff")
-    assert rc == 0 and out.split() == ["*", "limits.max_torque_nm", "12", "N·m", "reference", "30", "live"]
+    lines = {line.split()[1]: line.split() for line in out.splitlines()}
+    assert rc == 0 and lines.pop("limits.max_torque_nm") == ["*", "limits.max_torque_nm", "12", "N·m", "reference",
+                                                             "30", "live"]
+    # the rest: the simulated chair's calibration (its sensors' truth, not defaults)
+    assert set(lines) == {k for k, v in simulated_calibration().items() if v != TUNABLES[k].default}
     rc, out, _ = s.cli("param", "get", "limits.max_torque_nm")
     assert rc == 0 and out.startswith("limits.max_torque_nm = 12 N·m  (default 30, range [1, 50], changes: live)")
 
@@ -228,7 +232,7 @@ def test_param_set_of_the_wrong_type_over_json(served):
     with pytest.raises(RequestRefused) as info:
         s.ask("param.set", name="feedforward.alpha", value=[1])
     assert info.value.code == "bad_request" and "argument 'value' must be a number, string or boolean" in info.value.message
-    assert s.service.params == TUNABLES.defaults()
+    assert s.service.params == s.session.options.params     # nothing changed
 
 
 # -- profiles ------------------------------------------------------------------------------
@@ -243,9 +247,9 @@ def test_profiles_load_whole_or_not_at_all(served, tmp_path):
     s.ask("param.set", name="feedforward.alpha", value=1.5)
     s.ask("mode", mode="conventional")
     s.armed()
-    # in ACTIVE: anna's lateral.type may not change, so nothing of hers does
+    # in ACTIVE no profile loads: a rider's set is never swapped under the rider
     rc, _out, err = s.cli("param", "load", "anna")
-    assert rc == 1 and "lateral.type may change only in STANDBY (now ACTIVE)" in err
+    assert rc == 1 and "a rider profile loads only in STANDBY (now ACTIVE)" in err
     assert s.service.params["feedforward.alpha"] == 1.5 and s.service.params["lateral.type"] == 1
     # a profile with an out-of-range value is refused whole, naming key, value and range
     (tmp_path / "state" / "profiles" / "bad.yaml").write_text("feedforward.alpha: 1.1\nlimits.max_torque_nm: 99\n")
@@ -259,14 +263,17 @@ def test_profiles_load_whole_or_not_at_all(served, tmp_path):
         s.ask("param.load_profile", name="worse")
     assert info.value.code == "invalid_param" and "2 problems in" in info.value.message
     assert s.service.params["feedforward.alpha"] == 1.5
-    # a profile of live parameters only loads while the assist runs
+    # not even a profile of live parameters only
     (tmp_path / "state" / "profiles" / "gentle.yaml").write_text("feedforward:\n  alpha: 0.8\n")
-    got = s.ask("param.load_profile", name="gentle")
-    assert got["changes"] == {"feedforward.alpha": {"old": 1.5, "new": 0.8}}
-    assert s.loop.core.config.feedforward.alpha == 0.8
-    # back in STANDBY anna loads whole (on top of the configuration: alpha 1.0 and lateral 2)
+    with pytest.raises(RequestRefused) as info:
+        s.ask("param.load_profile", name="gentle")
+    assert info.value.code == "refused" and "loads only in STANDBY (now ACTIVE)" in info.value.message
+    assert s.loop.core.config.feedforward.alpha == 1.5
+    # back in STANDBY gentle, then anna load whole (on top of the configuration: alpha 1.0 and lateral 2)
     s.ask("mode", mode="off")
     s.until(lambda o: o.safety.state == SafetyState.STANDBY, 5.0, "STANDBY")
+    got = s.ask("param.load_profile", name="gentle")
+    assert got["changes"] == {"feedforward.alpha": {"old": 1.5, "new": 0.8}}
     got = s.ask("param.load_profile", name="anna")
     assert got["changes"] == {"feedforward.alpha": {"old": 0.8, "new": 1.0}, "lateral.type": {"old": 1, "new": 2}}
     assert isinstance(s.loop.core.lateral, LateralPositionType)

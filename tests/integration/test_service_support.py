@@ -48,12 +48,12 @@ class Served:
     def __init__(self, tmp: Path, scenario: str | Scenario = "level", *, params: ParamSet | None = None,
                  etc_params: ParamSet | None = None, state_dir: Path | None | bool = True,
                  notifier: Notifier | None = None, record: bool = False, mode: AssistMode | None = None,
-                 socket_dir: Path | None = None, **service_kw: Any) -> None:
+                 socket_dir: Path | None = None, sim_calibrated: bool = True, **service_kw: Any) -> None:
         self.tmp = tmp
         params = params or TUNABLES.defaults()
-        self.session = Session(DaemonOptions(params=params, sim_scenario=scenario, mode=mode,
+        self.session = Session(DaemonOptions(params=params, etc_params=etc_params, sim_scenario=scenario, mode=mode,
                                              record_dir=str(tmp / "records") if record else None,
-                                             shutdown_max_s=0.5))
+                                             shutdown_max_s=0.5, sim_calibrated=sim_calibrated))
         self.loop = self.session.loop
         self.chair = self.session.chair
         self.period_s = self.session.period_ns * 1e-9
@@ -62,7 +62,8 @@ class Served:
         service_kw.setdefault("socket_group", None)     # this process's group: no hfmcd group here
         try:
             self.service = ControlService.attach(self.session, socket_path=self.socket_path,
-                                                 etc_params=etc_params or params, state_dir=self.state_dir,
+                                                 etc_params=self.session.options.etc_params or self.session.options.params,
+                                                 state_dir=self.state_dir,
                                                  notifier=notifier, **service_kw)
         except BaseException:
             self.session.close()

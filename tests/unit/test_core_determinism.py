@@ -20,7 +20,10 @@ from hfmcd.sim.closedloop import run_closed_loop
 from hfmcd.sim.scenarios import scenario
 from hfmcd.types import AssistMode, SafetyState
 
-CONFIG = core_config(default_params())
+# calibrated, with offsets: the correction at the top of core.step is replayed too
+CONFIG = core_config(default_params().with_changes({
+    "calibration.done": True, "imu.pitch_gyro_bias_rad_s": 0.005, "imu.mount_pitch_rad": 0.01,
+    "rim.offset_l_nm": 0.1}))
 
 
 @pytest.fixture(scope="module")

@@ -40,9 +40,11 @@ def test_privileges_of_the_command_table():
     the chair's behaviour needs root or the service user."""
     read = {n for n, c in COMMANDS.items() if c.privilege is Privilege.READ}
     write = {n for n, c in COMMANDS.items() if c.privilege is Privilege.WRITE}
-    assert read == {"status", "param.list", "param.get", "param.diff", "param.list_profiles"}
+    assert read == {"status", "param.list", "param.get", "param.diff", "param.list_profiles",
+                    "calibrate.status", "identify.status"}
     assert write == set(COMMANDS) - read
-    assert {"param.set", "param.save", "mode", "reset", "stop"} <= write
+    assert {"param.set", "param.save", "mode", "reset", "stop", "calibrate", "identify", "identify.apply",
+            "commission.cancel"} <= write
 
 
 @pytest.mark.parametrize("line, code, words", [
@@ -88,8 +90,12 @@ def test_deep_nesting_is_a_bad_request_not_a_crash():
     assert err.code == ErrorCode.BAD_REQUEST
 
 
-def test_open_args_commands_pass_arguments_through():
-    assert parse_request(b'{"cmd": "calibrate", "args": {"what": "rim", "n": 3}}').args == {"what": "rim", "n": 3}
+def test_commissioning_arguments_are_checked():
+    assert parse_request(b'{"cmd": "calibrate", "args": {"window_s": 3}}').args == {"window_s": 3}
+    assert parse_request(b'{"cmd": "calibrate"}').args == {}
+    assert refused(b'{"cmd": "calibrate", "args": {"window_s": "long"}}').code == ErrorCode.BAD_REQUEST
+    assert refused(b'{"cmd": "identify.apply", "args": {}}').code == ErrorCode.BAD_REQUEST
+    assert refused(b'{"cmd": "identify.apply", "args": {"confirm": 1}}').code == ErrorCode.BAD_REQUEST
 
 
 def test_replies_are_one_json_line_and_non_finite_floats_become_null():
