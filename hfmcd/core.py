@@ -371,7 +371,8 @@ class Core:
         dob_r, d_r = self.dob.step(s.dob_r, tq_r, om_r)
         sit_state, situation = self.situation.step(s.situation, est)
         slope = sit_state.slope_rad
-        rider_est = d_l + d_r + self._gravity_nm * math.sin(slope)
+        gravity_slope_nm = self._gravity_nm * math.sin(slope)
+        rider_est = d_l + d_r + gravity_slope_nm
         heading = self.r * (th_r - th_l) / self.track
 
         # 2. control -------------------------------------------------------------------
@@ -432,7 +433,10 @@ class Core:
         inputs = SafetyInputs.from_tick(
             t, stale, speed_m_s=est.velocity_m_s, pitch_rad=est.phi_rad,
             pitch_rate_rad_s=phi_dot, slope_rad=slope, rider_torque_est_nm=rider_est,
-            torque_limited=s.last_limited)
+            torque_limited=s.last_limited,
+            # per wheel: each reaction-torque observer plus half the slope's gravity, as the sum above
+            # adds all of it ((5.16)-(5.17); safety.interlocks.detect_rim_disagree)
+            rider_torque_est_lr_nm=(d_l + 0.5 * gravity_slope_nm, d_r + 0.5 * gravity_slope_nm))
         if gated:
             req = t.request
             inputs = dataclasses.replace(inputs, request=OperatorRequest(AssistMode.OFF, req.reset, req.stop))

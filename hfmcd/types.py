@@ -100,7 +100,7 @@ class ChairModel:
     B_theta/2 when the chair runs straight. The yaw model is referred to the wheel-angle
     difference: with Δτ = τ_r − τ_l, J_yaw (θ̈_r − θ̈_l) + B_yaw (θ̇_r − θ̇_l) = Δτ + d_lat.
 
-    Defaults: 100 kg rider plus chair, 0.30 m wheels, 0.56 m track.
+    Defaults: 100 kg rider plus chair (:attr:`mass_kg`), 0.30 m wheels, 0.56 m track.
     """
 
     wheel_radius_m: float = 0.30
@@ -115,6 +115,8 @@ class ChairModel:
     # axle (the balance point of a wheelie); at rest on the casters (φ = 0) the CoG lies ahead.
     phi0_rad: float = 0.20
     encoder_counts_per_rev: int = 4096
+    # both drive wheels' own inertia about the axle: J_theta = (M+m) r² + this
+    wheel_inertia_kg_m2: float = 0.20
 
     def __post_init__(self) -> None:
         for name in ("wheel_radius_m", "track_m", "J_theta", "J_yaw", "J_phi"):
@@ -123,6 +125,14 @@ class ChairModel:
             require_range(name, getattr(self, name), 0.0, math.inf)
         if self.encoder_counts_per_rev < 1:
             raise ParameterError("encoder_counts_per_rev", self.encoder_counts_per_rev, "must be >= 1")
+        if not (0.0 <= self.wheel_inertia_kg_m2 < self.J_theta):
+            raise ParameterError("wheel_inertia_kg_m2", self.wheel_inertia_kg_m2,
+                                 f"must be in [0, J_theta = {self.J_theta:g}) kg·m²")
+
+    @property
+    def mass_kg(self) -> float:
+        """M + m, rider plus chair, from J_theta = (M+m) r² + wheel inertia (kg)."""
+        return (self.J_theta - self.wheel_inertia_kg_m2) / self.wheel_radius_m ** 2
 
 
 def require_positive(name: str, value: float) -> None:

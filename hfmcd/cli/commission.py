@@ -1,11 +1,18 @@
 """`hfmcd calibrate` and `hfmcd identify`: commissioning a chair through the running daemon.
 
     hfmcd calibrate [--window SECONDS] [--json]
+    hfmcd calibrate --balance [--window SECONDS] [--within SECONDS] [--json]
     hfmcd identify [--yes] [--last] [--json]
 
-Both start a session in the daemon (which needs STANDBY and selects assist mode off), follow
-its progress until it ends, and print the result or the refusal with its reason.
+Each starts a session in the daemon (which needs STANDBY and selects assist mode off), follows
+its progress until it ends, and prints the result or the refusal with its reason.
 ``calibrate``'s values become parameters at once (``hfmcd param save`` keeps them).
+``calibrate --balance`` measures φ0 of (4.5), the pitch at which the centre of gravity of
+rider and chair is over the axle, from a held wheelie (motors off, an attendant behind the
+chair); it is a flag of ``calibrate`` because φ0 is one of the calibration's values (the
+chair's geometry, measured, moved by nothing), but a run of its own because its posture is
+the opposite of the one at rest. It waits on the casters for the tip-back (``--within``,
+chair time), so the command may be given before the rider tips back.
 ``identify`` prints the estimates with their 95 % intervals, the proposed nominal values
 and the design metrics of the proposal (as ``hfmcd design`` prints them), then asks before
 applying; ``--yes`` applies without asking, and without a terminal to ask on nothing is
@@ -27,7 +34,7 @@ from typing import Any
 
 from hfmcd.cli.args import seconds
 from hfmcd.cli.client_commands import add_socket_option, with_client
-from hfmcd.cli.main import EXIT_FAILURE, EXIT_OK
+from hfmcd.cli.main import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from hfmcd.ipc.client import ControlClient
 
 POLL_S = 0.1          # status poll while a session runs (wall time)
@@ -41,12 +48,22 @@ def register(sub: Any) -> None:
     common.add_argument("--max-wait", type=seconds, default=300.0, metavar="SECONDS",
                         help="give up following the session after this long (default 300; it keeps running)")
     common.add_argument("--json", action="store_true", help="print the final status as JSON")
-    p = sub.add_parser("calibrate", parents=[common], help="calibrate the sensors (chair at rest, level, hands off)",
+    p = sub.add_parser("calibrate", parents=[common], help="calibrate the sensors (chair at rest, level, hands off); "
+                       "--balance: φ0 from a held wheelie",
                        description="Measure the gyro biases, the IMU mounting pitch, the accelerometer z offset "
                                    "and the rim sensor zeros with the chair at rest on level ground, the rider "
-                                   "seated, hands off the rims. Needs STANDBY; sets the calibration parameters.")
+                                   "seated, hands off the rims. Needs STANDBY; sets the calibration parameters. "
+                                   "With --balance (after the calibration): the motors stay off, an attendant "
+                                   "stands behind the chair, the rider tips back to the balance point and holds "
+                                   "it still for the window, then lowers the casters; sets chair.phi0_rad.")
     p.add_argument("--window", type=seconds, default=None, metavar="SECONDS",
-                   help="averaging window after 0.5 s of settling (default 2; 0.5 to 30)")
+                   help="averaging window after 0.5 s of settling (default 2; 0.5 to 30); with --balance the "
+                        "steady part of the held wheelie (default 2; 1 to 10)")
+    p.add_argument("--balance", action="store_true",
+                   help="measure φ0 (chair.phi0_rad) from a held wheelie instead of the sensors at rest")
+    p.add_argument("--within", type=seconds, default=None, metavar="SECONDS",
+                   help="with --balance: time allowed for the tip-back and the steady window, chair time "
+                        "(default 60; 5 to 600)")
     p.set_defaults(func=cmd_calibrate)
     p = sub.add_parser("identify", parents=[common], help="identify J, B of the chair with its rider (the motors "
                        "move it about 1 m and turn it)",
@@ -97,7 +114,7 @@ def _ended(args: argparse.Namespace, st: dict[str, Any] | None, kind: str) -> in
     """The exit status for a session that did not finish DONE (message printed), else None."""
     if st is None:
         return _fail(args, f"still running after {args.max_wait:g} s (see `hfmcd status`; "
-                           "`hfmcd {kind}` again follows a new one)", EXIT_FAILURE)
+                           f"`hfmcd {kind}` again follows a new one)", EXIT_FAILURE)
     if st["state"] != "DONE":
         r = st.get("refusal") or {}
         return _fail(args, f"{st['state'].lower()}: {r.get('code', '?').lower()}: {r.get('message', st['prompt'])}",
@@ -130,21 +147,57 @@ def calibration_text(st: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def balance_text(st: dict[str, Any]) -> str:
+    r = st["result"]
+    m = r["phi0_rad"]
+    w = m["windows"][0]
+    lines = [f"balance done (held wheelie; window {w['duration_s']:g} s, {w['samples']} samples, "
+             f"ticks {w['start_tick']}..{w['end_tick']}):",
+             f"  φ0 (chair.phi0_rad)     {m['value']:+.5f} rad ({math.degrees(m['value']):.2f}°) "
+             f"± {m['std_error']:.1e} (standard error)",
+             f"  held pitch              {r['mean_pitch_rad']:+.5f} rad, std {r['pitch_std_rad']:.1e} rad",
+             f"  correction              {r['correction_rad']:+.5f} rad (mean torque {r['mean_torque_nm']:+.2f} N·m, "
+             f"acceleration {r['mean_accel_m_s2']:+.3f} m/s²), of which m g l's guess may cost "
+             f"± {r['correction_bound_rad']:.1e} rad"]
+    applied = st.get("applied")
+    if applied is not None:
+        ch = applied.get("chair.phi0_rad")
+        lines.append("applied: chair.phi0_rad " + (f"{ch['old']:.5f} -> {ch['new']:.5f}" if ch else "unchanged")
+                     + " ('hfmcd param save' keeps it)")
+    elif st.get("apply_error"):
+        lines.append(f"NOT applied: {st['apply_error']}")
+    return "\n".join(lines)
+
+
+def _measure(args: argparse.Namespace, client: ControlClient, kind: str, req: dict[str, Any],
+             what: Callable[[dict[str, Any]], str], text: Callable[[dict[str, Any]], str]) -> int:
+    """Start ``kind`` with ``req``, say ``what`` the operator does (from the reply), follow it
+    and print ``text`` of its result; exit 0 only once its values were applied."""
+    started = client.request(kind, **req)
+    print(f"{started['message']}: {what(started)}", file=sys.stderr)
+    st = follow(client, kind, args.max_wait)
+    if args.json and st is not None:
+        print(json.dumps(st, indent=2, ensure_ascii=False))
+    bad = _ended(args, st, "calibrate --balance" if kind == "balance" else kind)
+    if bad is not None:
+        return bad
+    if not args.json:
+        print(text(st))       # type: ignore[arg-type]
+    return EXIT_OK if st["applied"] is not None else EXIT_FAILURE   # type: ignore[index]
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     def body(client: ControlClient) -> int:
-        req = {} if args.window is None else {"window_s": args.window}
-        started = client.request("calibrate", **req)
-        print(f"{started['message']}: keep still, rider seated, hands off the rims "
-              f"({started['settle_s']:g} s settling, {started['window_s']:g} s window)", file=sys.stderr)
-        st = follow(client, "calibrate", args.max_wait)
-        if args.json and st is not None:
-            print(json.dumps(st, indent=2, ensure_ascii=False))
-        bad = _ended(args, st, "calibrate")
-        if bad is not None:
-            return bad
-        if not args.json:
-            print(calibration_text(st))       # type: ignore[arg-type]
-        return EXIT_OK if st["applied"] is not None else EXIT_FAILURE   # type: ignore[index]
+        if args.balance:
+            req = {k: v for k, v in (("window_s", args.window), ("timeout_s", args.within)) if v is not None}
+            return _measure(args, client, "balance", req, lambda r: (
+                "motors off, an attendant behind the chair; tip back to the balance point within "
+                f"{r['timeout_s']:g} s, hold it still for {r['window_s']:g} s, then lower the casters"), balance_text)
+        if args.within is not None:
+            return _fail(args, "--within is for --balance", EXIT_USAGE)
+        return _measure(args, client, "calibrate", {} if args.window is None else {"window_s": args.window},
+                        lambda r: (f"keep still, rider seated, hands off the rims ({r['settle_s']:g} s settling, "
+                                   f"{r['window_s']:g} s window)"), calibration_text)
     return with_client(args, body)
 
 
@@ -244,4 +297,4 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return with_client(args, body)
 
 
-__all__ = ["calibration_text", "cmd_calibrate", "cmd_identify", "follow", "identification_text", "register"]
+__all__ = ["balance_text", "calibration_text", "cmd_calibrate", "cmd_identify", "follow", "identification_text", "register"]

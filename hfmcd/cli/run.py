@@ -24,7 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record-dir", metavar="DIR", help="write MCAP records here (default: records/ with --sim, "
                    "$LOGS_DIRECTORY under systemd, else off)")
     p.add_argument("--no-record", action="store_true", help="do not record")
-    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    p.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="stop after this long; with --sim, longer than the scenario extends it (the rider's "
+                        "pattern carries on: hands off for standstill), shorter cuts it")
     p.add_argument("--socket", metavar="PATH", help=f"control socket (default $HFMCD_SOCKET or {DEFAULT_SOCKET})")
     p.add_argument("--state-dir", metavar="DIR", help="where `param save` writes params.yaml and rider profiles "
                    "live, read at start (default $STATE_DIRECTORY, which systemd sets; else none)")

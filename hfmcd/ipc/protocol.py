@@ -101,12 +101,16 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("calibrate", Privilege.WRITE, "start the sensor calibration (STANDBY, chair at rest, level, hands off)",
             {"window_s": _SECONDS}),
     Command("calibrate.status", Privilege.READ, "the running or last calibration: progress, result or refusal"),
+    Command("balance", Privilege.WRITE, "start measuring φ0 from a held wheelie: the motors stay off, the rider "
+            "(an attendant behind) tips back and holds the balance (STANDBY, calibrated)",
+            {"window_s": _SECONDS, "timeout_s": _SECONDS}),
+    Command("balance.status", Privilege.READ, "the running or last balance: progress, φ0 or refusal"),
     Command("identify", Privilege.WRITE, "start the model identification: the motors move the chair about 1 m "
             "(STANDBY, calibrated, level floor, hands off)"),
     Command("identify.status", Privilege.READ, "the running or last identification: progress, estimates, proposal"),
     Command("identify.apply", Privilege.WRITE, "apply the last identification's proposal (STANDBY)",
             {"confirm": _BOOL}),
-    Command("commission.cancel", Privilege.WRITE, "stop the running calibration or identification (torque zero)"),
+    Command("commission.cancel", Privilege.WRITE, "stop the running calibration, balance or identification (torque zero)"),
 )}
 
 _REQUEST_KEYS = frozenset({"id", "cmd", "args"})

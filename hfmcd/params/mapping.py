@@ -63,7 +63,8 @@ def core_config(p: ParamSet) -> CoreConfig:
         dt=dt,
         chair=chair,
         observer=ObserverConfig(chair=chair, dt=dt, **obs),
-        situation=SituationConfig(chair=chair, dt=dt),
+        # the classifier's m g r sin φ takes the rider's mass from the identified J_theta
+        situation=SituationConfig(chair=chair, dt=dt, mass_kg=chair.mass_kg),
         dob_cutoff_rad_s=dob_cutoff,
         feedforward=FeedforwardConfig(**ff),
         tipover=TipOverConfig(alpha_max=ff["alpha_max"], beta_s=tip["beta_s"],

@@ -40,6 +40,7 @@ TUNABLES = Schema([
     _p("chair.B_phi", float, 5.0, 0.0, 100.0, "N·m·s/rad", "body pitch damping (3.8)"),
     _p("chair.phi0_rad", float, 0.20, 0.02, 0.5, "rad", "pitch at which the centre of gravity is above the axle (4.5)"),
     _p("chair.encoder_counts_per_rev", int, 4096, 16, 65535, "counts", "motor encoder counts per wheel revolution"),
+    _p("chair.wheel_inertia_kg_m2", float, 0.20, 0.0, 2.0, "kg·m²", "both drive wheels' own inertia about the axle: J_theta = (M+m) r² + this gives the mass the slope detection uses"),
     # calibration (hfmcd calibrate; docs/commissioning.md) ----------------------------------
     _p("imu.pitch_gyro_bias_rad_s", float, 0.0, -0.1, 0.1, "rad/s", "calibrated pitch gyro bias, subtracted before the observer"),
     _p("imu.yaw_gyro_bias_rad_s", float, 0.0, -0.1, 0.1, "rad/s", "calibrated yaw gyro bias, subtracted"),

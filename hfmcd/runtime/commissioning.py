@@ -1,5 +1,5 @@
-"""Commissioning sessions inside the running daemon (layer L4): ``hfmcd calibrate`` and
-``hfmcd identify`` (docs/commissioning.md, "In the daemon").
+"""Commissioning sessions inside the running daemon (layer L4): ``hfmcd calibrate``,
+``hfmcd calibrate --balance`` and ``hfmcd identify`` (docs/commissioning.md, "In the daemon").
 
 A :class:`CommissioningRun` joins one pure session of :mod:`hfmcd.commissioning` to the
 control loop. While it runs it stands in for the loop's core (``loop.core``, the same seam
@@ -9,6 +9,10 @@ tick input, as the bus delivered it (the sessions measure raw readings: a second
 calibration measures the offsets again, not what is left of them), and the core's output.
 
 * Calibration commands nothing: the core's output goes out unchanged (STANDBY, DISABLED).
+* The wheelie balance (φ0 of (4.5)) commands nothing either: the rider, with an attendant
+  behind the chair, holds it on its rear wheels with the motors off; the session reads the
+  core's estimate φ̂ (of the corrected readings: the frame the tip-over protection compares
+  with φ0) and the raw rim torques less the calibrated zeros.
 * Identification commands the session's excitation torques, in ``MotorMode.TORQUE``, each
   clamped to ``limits.max_torque_nm`` (the session's own bound is 8 N·m, rate-limited to
   80 N·m/s). The safety machine stays in STANDBY (assist mode OFF), where most interlocks
@@ -35,6 +39,8 @@ import math
 from typing import Any
 
 from hfmcd.commissioning import (
+    BalanceConfig,
+    BalanceSession,
     CalibrationConfig,
     CalibrationSession,
     IdentificationConfig,
@@ -51,8 +57,8 @@ from hfmcd.safety import SafetyInputs, SafetyMonitor
 from hfmcd.safety.codes import Action
 from hfmcd.types import AssistMode, MotorMode, OperatorRequest, SafetyState, TickInput
 
-CALIBRATE, IDENTIFY = "calibrate", "identify"
-KINDS = (CALIBRATE, IDENTIFY)
+CALIBRATE, BALANCE, IDENTIFY = "calibrate", "balance", "identify"
+KINDS = (CALIBRATE, BALANCE, IDENTIFY)
 _SHADOW_REQUEST = OperatorRequest(AssistMode.CONVENTIONAL)
 
 
@@ -64,6 +70,19 @@ def calibration_config(params: ParamSet, dt: float, window_s: float | None = Non
     chair = core_config(params).chair
     kw: dict[str, Any] = {} if window_s is None else {"window_s": float(window_s)}
     return CalibrationConfig(dt=dt, chair=chair, **kw)
+
+
+def balance_config(params: ParamSet, dt: float, window_s: float | None = None,
+                   timeout_s: float | None = None) -> BalanceConfig:
+    """The wheelie balance's configuration: the chair (its J_theta, r give the default m g l
+    of the torque correction), the calibrated rim zeros, the steady window (None: 2 s) and
+    the time allowed for the tip-back and the held window (None: 60 s)."""
+    from hfmcd.params.mapping import core_config
+
+    kw: dict[str, Any] = {k: float(v) for k, v in (("window_s", window_s), ("timeout_s", timeout_s))
+                          if v is not None}
+    return BalanceConfig(dt=dt, chair=core_config(params).chair, rim_offset_l_nm=params["rim.offset_l_nm"],
+                         rim_offset_r_nm=params["rim.offset_r_nm"], **kw)
 
 
 def identification_config(params: ParamSet, dt: float) -> IdentificationConfig:
@@ -83,13 +102,13 @@ def identification_config(params: ParamSet, dt: float) -> IdentificationConfig:
 class CommissioningRun:
     """One calibration or identification in the daemon; see the module docstring.
 
-    ``kind``: CALIBRATE or IDENTIFY; ``core``: the loop's core when it started (restored
+    ``kind``: CALIBRATE, BALANCE or IDENTIFY; ``core``: the loop's core when it started (restored
     afterwards); ``tick``: the first period it sees. ``status`` is the session's latest
     (None before its first period); ``terminal`` once it is over (done, refused, aborted
     or cancelled).
     """
 
-    def __init__(self, kind: str, session: CalibrationSession | IdentificationSession, core: Core, *,
+    def __init__(self, kind: str, session: CalibrationSession | BalanceSession | IdentificationSession, core: Core, *,
                  tick: int, max_torque_nm: float, peer: Any = None) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
@@ -127,6 +146,8 @@ class CommissioningRun:
             return state, out
         if self.kind == CALIBRATE:
             self.status = self.session.step(t)            # type: ignore[call-arg]
+        elif self.kind == BALANCE:
+            self.status = self.session.step(t, out.estimate)   # type: ignore[call-arg]
         else:
             event = self._safety_event(state, t, out)
             tl, tr, self.status = self.session.step(t, out.estimate, event)   # type: ignore[misc]
@@ -183,7 +204,7 @@ class CommissioningRun:
                                                        "tick": st.refusal.tick}
         result = None
         if st is not None and st.result is not None:
-            result = calibration_json(st.result) if self.kind == CALIBRATE else identification_json(st.result)
+            result = _RESULT_JSON[self.kind](st.result)
         return {"kind": self.kind, "state": state, "terminal": self.terminal, "phase": phase, "prompt": prompt,
                 "progress": progress, "start_tick": self.start_tick, "end_tick": self.end_tick,
                 "refusal": refusal, "result": result, "applied": self.applied, "apply_error": self.apply_error}
@@ -205,6 +226,17 @@ def calibration_json(r: Any) -> dict[str, Any]:
               "rim_offset_l_nm", "rim_offset_r_nm", "apparent_tilt_rad", "ground_slope_rad")
     out: dict[str, Any] = {f: _measured(getattr(r, f)) for f in fields}
     out["method"] = r.method
+    out["parameters"] = r.parameters()
+    return out
+
+
+def balance_json(r: Any) -> dict[str, Any]:
+    """A BalanceResult: φ0 with its standard error and window, the terms that made it
+    (held pitch, mean torque and acceleration, their correction and what the guess of m g l
+    may cost of it) and the parameter it sets."""
+    out: dict[str, Any] = {"phi0_rad": _measured(r.phi0_rad)}
+    out.update({f: getattr(r, f) for f in ("mean_pitch_rad", "mean_torque_nm", "mean_accel_m_s2", "correction_rad",
+                                           "correction_bound_rad", "pitch_std_rad")})
     out["parameters"] = r.parameters()
     return out
 
@@ -236,5 +268,7 @@ def identification_json(r: Any) -> dict[str, Any]:
     return {"forward": _axis(r.forward), "yaw": _axis(r.yaw), "proposal": proposal, "pitch_note": r.pitch_note}
 
 
-__all__ = ["CALIBRATE", "IDENTIFY", "KINDS", "CommissioningRun", "calibration_config", "calibration_json",
-           "identification_config", "identification_json"]
+_RESULT_JSON = {CALIBRATE: calibration_json, BALANCE: balance_json, IDENTIFY: identification_json}
+
+__all__ = ["BALANCE", "CALIBRATE", "IDENTIFY", "KINDS", "CommissioningRun", "balance_config", "balance_json",
+           "calibration_config", "calibration_json", "identification_config", "identification_json"]

@@ -37,6 +37,7 @@ from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
 from hfmcd.sim.scenarios import Scenario
+from hfmcd.sim.truth import simulated_calibration, with_simulated_calibration  # noqa: F401 (re-exported)
 from hfmcd.types import GRAVITY_M_S2, AssistMode, SafetyState
 
 log = logging.getLogger("hfmcd.daemon")
@@ -124,31 +125,6 @@ def check_rate(rate_hz: float, bitrate: int, codec: Codec) -> None:
         raise ConfigError(
             f"loop.rate_hz = {rate_hz:g} Hz does not fit a {bitrate} bit/s bus: one period's frames "
             f"need {load.load:.1%} of it; the most is {load.max_rate_hz:.0f} Hz (see `hfmcd dbc load`)")
-
-
-def simulated_calibration(sensors: object | None = None) -> dict[str, object]:
-    """The calibration parameters of the simulated chair: its sensors' truth
-    (:class:`hfmcd.sim.sensors.SensorParameters`, the defaults the simulated chair is built
-    with), and ``calibration.done``. The accelerometer's x bias is folded into the
-    mounting pitch as the calibration does (docs/commissioning.md); a gyro's walk is left
-    to the core's standstill estimator, as on a real chair."""
-    from hfmcd.sim.sensors import SensorParameters
-
-    p = sensors if sensors is not None else SensorParameters()
-    assert isinstance(p, SensorParameters)
-    bx, bz = p.accel_bias_m_s2
-    return {"imu.pitch_gyro_bias_rad_s": p.pitch_gyro.bias_rad_s, "imu.yaw_gyro_bias_rad_s": p.yaw_gyro.bias_rad_s,
-            "imu.mount_pitch_rad": p.imu_mount_pitch_rad + math.asin(max(-1.0, min(1.0, bx / GRAVITY_M_S2))),
-            "imu.accel_z_offset_m_s2": bz, "rim.offset_l_nm": p.rim_torque_offset_nm[0],
-            "rim.offset_r_nm": p.rim_torque_offset_nm[1], "calibration.done": True}
-
-
-def with_simulated_calibration(params: ParamSet) -> ParamSet:
-    """``params`` with the simulated chair's calibration, unless it has one already (a
-    calibration saved by ``param save``) or the override is set."""
-    if params["calibration.done"] or params["calibration.override"]:
-        return params
-    return params.with_changes(simulated_calibration())
 
 
 def default_mode(params: ParamSet, scenario: str | None) -> AssistMode:

@@ -28,12 +28,14 @@ safety monitor's memory and the node freshness, and restarts the start-up wait: 
 assist in STANDBY nothing is lost but that wait. Every change, and every refused write, is
 recorded on `/params` with the tick it applies from and the peer who asked.
 
-Commissioning (``calibrate``, ``identify``; :mod:`hfmcd.runtime.commissioning`). A run
+Commissioning (``calibrate``, ``balance``, ``identify``; :mod:`hfmcd.runtime.commissioning`). A run
 needs STANDBY; the service selects assist mode OFF for it and puts the run in the loop's
 core seat, so it sees every period's input in that period; while it lasts, mode changes,
 parameter writes and profile loads are refused. Once it is over the real core is back
 and a calibration's values are applied through :meth:`ControlService.apply` (recorded on
-`/params`, kept by ``param save``) with ``calibration.done`` true; an identification's
+`/params`, kept by ``param save``) with ``calibration.done`` true, a balance's φ0 the same way
+(``chair.phi0_rad``, source ``balance``; it needs a calibration first, as φ̂ is measured in
+the calibrated IMU's frame); an identification's
 proposal waits for ``identify.apply`` with ``confirm: true``. Without a calibration (or
 ``calibration.override``) ``mode`` refuses every assisting mode, with the reason.
 
@@ -50,7 +52,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from hfmcd.commissioning import CalibrationSession, IdentificationSession
+from hfmcd.commissioning import BalanceSession, CalibrationSession, IdentificationSession
 from hfmcd.core import NOT_CALIBRATED_REASON, Core, CoreState, build_core
 from hfmcd.errors import ConfigError, ParameterError
 from hfmcd.ipc.commands import apply_changes, param_diff, param_get, param_list, param_set
@@ -65,7 +67,7 @@ from hfmcd.params.store import (
 )
 from hfmcd.record import channels as ch
 from hfmcd.runtime.commissioning import (
-    CALIBRATE, IDENTIFY, CommissioningRun, calibration_config, identification_config,
+    BALANCE, CALIBRATE, IDENTIFY, CommissioningRun, balance_config, calibration_config, identification_config,
 )
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.systemd import Notifier, WatchdogPacer
@@ -81,6 +83,11 @@ STATUS_MAX_AGE_NS = 10_000_000
 # the calibration's averaging window: at least 0.5 s (250 samples at 500 Hz: standard errors
 # within 1.5x the default's), at most 30 s (the gyro bias walks: 2e-4·√(30/3) = 6e-4 rad/s)
 MIN_WINDOW_S, MAX_WINDOW_S = 0.5, 30.0   # a status answered to many clients is rebuilt every 10 ms
+# the balance's steady window: at least 1 s (10 batches of 50 samples for its standard error),
+# at most 10 s (longer than a rider holds a wheelie still); the time allowed for the tip-back
+# and that window: at least 5 s, at most 10 min (the session waits on the casters meanwhile)
+MIN_BALANCE_WINDOW_S, MAX_BALANCE_WINDOW_S = 1.0, 10.0
+MIN_BALANCE_TIMEOUT_S, MAX_BALANCE_TIMEOUT_S = 5.0, 600.0
 
 
 class ControlService:
@@ -128,12 +135,13 @@ class ControlService:
             "param.save": self._save, "param.save_profile": self._save_profile,
             "param.load_profile": self._load_profile, "mode": self._mode, "reset": self._reset,
             "stop": self._stop_cmd,
-            "calibrate": self._calibrate, "identify": self._identify,
+            "calibrate": self._calibrate, "identify": self._identify, "balance": self._balance,
             "calibrate.status": lambda _r, _p: self._run_status(CALIBRATE),
+            "balance.status": lambda _r, _p: self._run_status(BALANCE),
             "identify.status": lambda _r, _p: self._run_status(IDENTIFY),
             "identify.apply": self._identify_apply, "commission.cancel": self._cancel,
         }
-        self.run: CommissioningRun | None = None          # the calibration or identification running
+        self.run: CommissioningRun | None = None          # the calibration, balance or identification running
         self.last_runs: dict[str, CommissioningRun] = {}  # the latest of each kind
         self.server = server_factory(self._handle) if server_factory is not None else None
         self._chained = loop.on_tick
@@ -594,11 +602,36 @@ class ControlService:
         result.update(window_s=cfg.window_s, settle_s=cfg.settle_s)
         return result
 
+    def _balance(self, req: Request, peer: Peer) -> dict[str, Any]:
+        window, timeout = req.args.get("window_s"), req.args.get("timeout_s")
+        if window is not None and not (MIN_BALANCE_WINDOW_S <= window <= MAX_BALANCE_WINDOW_S):
+            raise ParameterError("window_s", window, f"must be in [{MIN_BALANCE_WINDOW_S:g}, "
+                                 f"{MAX_BALANCE_WINDOW_S:g}] s")
+        if timeout is not None and not (MIN_BALANCE_TIMEOUT_S <= timeout <= MAX_BALANCE_TIMEOUT_S):
+            raise ParameterError("timeout_s", timeout, f"must be in [{MIN_BALANCE_TIMEOUT_S:g}, "
+                                 f"{MAX_BALANCE_TIMEOUT_S:g}] s")
+        self._start_run(BALANCE, peer)
+        # φ̂ is the core's estimate from the corrected IMU; φ0 measured before a calibration
+        # would be off by whatever the calibration later changes in the mounting pitch
+        self._need_calibration(BALANCE, "φ0 is measured in the calibrated IMU's frame, the one the tip-over "
+                                        "protection compares it in")
+        cfg = balance_config(self.params, self.period_ns * 1e-9, window, timeout)
+        if cfg.timeout_s <= cfg.window_s:
+            raise ParameterError("timeout_s", cfg.timeout_s, f"must be longer than the window ({cfg.window_s:g} s)")
+        run = CommissioningRun(BALANCE, BalanceSession(cfg), self.loop.core, tick=self.loop.tick + 1,
+                               max_torque_nm=0.0, peer=peer)
+        result = self._begin(run)
+        result.update(window_s=cfg.window_s, timeout_s=cfg.timeout_s, min_lift_rad=cfg.min_lift_rad)
+        return result
+
+    def _need_calibration(self, kind: str, why: str) -> None:
+        if not is_calibrated(self.params):
+            raise RequestRefused(ErrorCode.REFUSED, f"{kind} needs a calibration first ({why}): run "
+                                 "`hfmcd calibrate`, or set calibration.override")
+
     def _identify(self, _req: Request, peer: Peer) -> dict[str, Any]:
         self._start_run(IDENTIFY, peer)
-        if not is_calibrated(self.params):
-            raise RequestRefused(ErrorCode.REFUSED, "identify needs a calibration first (the rider check is measured "
-                                 "from the rim zeros): run `hfmcd calibrate`, or set calibration.override")
+        self._need_calibration(IDENTIFY, "the rider check is measured from the rim zeros")
         cfg = identification_config(self.params, self.period_ns * 1e-9)
         run = CommissioningRun(IDENTIFY, IdentificationSession(cfg), self.loop.core, tick=self.loop.tick + 1,
                                max_torque_nm=self.params["limits.max_torque_nm"], peer=peer)
@@ -611,13 +644,15 @@ class ControlService:
     def _cancel(self, _req: Request, peer: Peer) -> dict[str, Any]:
         run = self.run
         if run is None:
-            return {"message": "nothing to cancel: no calibration or identification is running", "cancelled": False}
+            return {"message": "nothing to cancel: no calibration, balance or identification is running",
+                    "cancelled": False}
         run.cancel(f"cancelled by {peer.describe()}")
         return {"message": f"{run.kind} cancelled: torque zero from the next period", "cancelled": True,
                 "kind": run.kind}
 
     def _finish_run(self) -> None:
-        """The run is over: the real core back in its seat, a calibration's result applied."""
+        """The run is over: the real core back in its seat, a calibration's or a balance's
+        result applied (recorded on /params with the run's kind as its source)."""
         run = self.run
         assert run is not None
         self.run = None
@@ -626,14 +661,17 @@ class ControlService:
         run.finished = True
         st = run.describe()
         log.info("%s ended at tick %s: %s", run.kind, run.end_tick, st["prompt"])
-        if run.kind == CALIBRATE and st["state"] == "DONE":
-            values = {**run.status.result.parameters(), "calibration.done": True}   # type: ignore[union-attr]
+        if run.kind in (CALIBRATE, BALANCE) and st["state"] == "DONE":
+            values = dict(run.status.result.parameters())    # type: ignore[union-attr]
+            if run.kind == CALIBRATE:
+                values["calibration.done"] = True
+            standby, state = self._standby()
             try:
-                new = apply_changes(self.params, values, standby=self._standby()[0], state=self._standby()[1])
-                run.applied = self.apply(new, "calibrate", run.peer)
+                new = apply_changes(self.params, values, standby=standby, state=state)
+                run.applied = self.apply(new, run.kind, run.peer)
             except (ParameterError, RequestRefused) as exc:
                 run.apply_error = exc.message if isinstance(exc, RequestRefused) else str(exc)
-                self._record_refusal("calibrate", {k: {"old": self.params[k], "new": v} for k, v in values.items()},
+                self._record_refusal(run.kind, {k: {"old": self.params[k], "new": v} for k, v in values.items()},
                                      exc, run.peer)
 
     def _identify_apply(self, req: Request, peer: Peer) -> dict[str, Any]:

@@ -34,7 +34,11 @@ class SafetyInputs:
         [rad]; ``pitch_rate_rad_s``: φ̇ [rad/s]; ``slope_rad``: ground slope under the chair,
         positive when the chair faces uphill [rad] (§3.4.4: φ̂ when d̂_θ is steady);
         ``rider_torque_est_nm``: the observer's estimate of the rider's torque, both wheels
-        together, gravity removed as in (5.16)–(5.17) [N·m].
+        together, gravity removed as in (5.16)–(5.17) [N·m]; ``rider_torque_est_l_nm``,
+        ``rider_torque_est_r_nm``: the same per wheel, each wheel's reaction torque observer
+        d̂_l, d̂_r (figs. 5.6/5.7) with half the slope's gravity removed, so that they sum to
+        ``rider_torque_est_nm`` [N·m]. None: the caller has no per-wheel estimate, and only
+        the sum is cross-checked (a rim stuck while the other pushes may then go unseen).
     Rim sensors
         ``rim_torque_l_nm``, ``rim_torque_r_nm``: pushrim torques, forward positive [N·m].
     Operator and limiter
@@ -56,6 +60,8 @@ class SafetyInputs:
     pitch_rate_rad_s: float = 0.0
     slope_rad: float = 0.0
     rider_torque_est_nm: float = 0.0
+    rider_torque_est_l_nm: float | None = None
+    rider_torque_est_r_nm: float | None = None
     rim_torque_l_nm: float = 0.0
     rim_torque_r_nm: float = 0.0
     request: OperatorRequest = field(default_factory=OperatorRequest)
@@ -82,8 +88,14 @@ class SafetyInputs:
         slope_rad: float,
         rider_torque_est_nm: float,
         torque_limited: bool,
+        rider_torque_est_lr_nm: tuple[float, float] | None = None,
     ) -> SafetyInputs:
-        """Build the inputs from this period's TickInput and the observer's estimate."""
+        """Build the inputs from this period's TickInput and the observer's estimate.
+
+        ``rider_torque_est_lr_nm``: (left, right) rider torque per wheel, gravity removed
+        (see the class docstring); pass it, or a rim stuck under a one-sided push is missed.
+        """
+        est_l, est_r = rider_torque_est_lr_nm if rider_torque_est_lr_nm is not None else (None, None)
         t = tick_input
         return cls(
             ticks_since_valid=ticks_since_valid,
@@ -100,6 +112,8 @@ class SafetyInputs:
             pitch_rate_rad_s=pitch_rate_rad_s,
             slope_rad=slope_rad,
             rider_torque_est_nm=rider_torque_est_nm,
+            rider_torque_est_l_nm=est_l,
+            rider_torque_est_r_nm=est_r,
             rim_torque_l_nm=t.rim_torque_l_nm,
             rim_torque_r_nm=t.rim_torque_r_nm,
             request=t.request,

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 from hfmcd.safety.codes import REJECTED_CODES, STALE_CODES, Action, FaultCode
@@ -35,6 +35,7 @@ class Evidence(NamedTuple):
 
 Detect = Callable[[Evidence, SafetyConfig, bool], "str | None"]
 Scale = Callable[[Evidence, SafetyConfig], float]
+Group = Callable[[Evidence, SafetyConfig], bool]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +52,10 @@ class Interlock:
     ``onset`` names the SafetyConfig field (seconds) the condition must hold before the row
     trips; None means the first period. ``scale`` gives the assist-scale cap of a DERATE.
     ``name``, ``detection`` and ``clear`` are the docs table's text (str.format templates
-    over :func:`template_values`).
+    over :func:`template_values`). ``group`` is a cheap check shared by several rows that,
+    when True, proves each of them clear on the strict side — and so on both, since the
+    strict side is the harder one to be clear on — so the framework may skip their
+    detectors (a speed-up only: it must never be True where a detector would trip).
     """
 
     code: FaultCode
@@ -67,6 +71,7 @@ class Interlock:
     gate_only: bool = False
     onset: str | None = None
     scale: Scale | None = None
+    group: Group | None = None
 
     def action_for(self, mode: AssistMode) -> Action:
         """The action this row asks for under the rider's assist mode."""
@@ -269,7 +274,24 @@ def detect_tip_over(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None
 
 
 def detect_rim_disagree(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
-    """Sum of rim torques against the observer's rider-torque estimate (both referred to θ).
+    """Rim torques against the observer's rider-torque estimate, both wheels and each wheel.
+
+    Each wheel's reaction torque observer (figs. 5.6/5.7, the disturbance observer of
+    (2.15) on J_w = J_θ/2, B_w = B_θ/2) estimates every torque on that wheel but the
+    motor's: the rider's rim torque plus the environment. Removing the slope's gravity,
+    half on each wheel as in (5.16)–(5.17), leaves the rider's torque per wheel,
+    r̂_w = d̂_w + ½ m g r sin β̂, which the rim sensor of that wheel must equal:
+
+        e_w = τ_rim,w − r̂_w  (w = l, r),   e_Σ = e_l + e_r = (τ_rim,l + τ_rim,r) − d̂_rider
+
+    The sum e_Σ (the forward mode, (3.7)) is where a symmetric fault shows best (both
+    rims stuck: twice one wheel's error); a single wheel's e_w is where a one-sided fault
+    shows: one rim stuck at zero while the other pushes makes the chair turn, and the
+    forward sum, with the turn's yaw inertia split between the two observers, keeps
+    dipping under the bound. Both are held to ``rim_disagree_nm``: the per-wheel error of
+    a healthy push is about half the sum's (the lag of each observer, (3.18)–(3.19), on
+    half the push), plus the yaw-model error of a turn, J_yaw (r/track)² against J_w.
+    The per-wheel check runs when the caller gives per-wheel estimates.
 
     Only while both rims deliver fresh samples; a stale rim is its own interlock. Clear
     side: half the bound.
@@ -277,13 +299,23 @@ def detect_rim_disagree(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | 
     x = ev.x
     if x.ticks_since_valid[NodeId.RIM_L] >= cfg.stale_periods or x.ticks_since_valid[NodeId.RIM_R] >= cfg.stale_periods:
         return None
+    limit = 0.5 * cfg.rim_disagree_nm if strict else cfg.rim_disagree_nm
     rim = x.rim_torque_l_nm + x.rim_torque_r_nm
     err = rim - x.rider_torque_est_nm
-    limit = 0.5 * cfg.rim_disagree_nm if strict else cfg.rim_disagree_nm
-    if abs(err) <= limit:
+    if abs(err) > limit:
+        return (f"rim torque {rim:.1f} N·m disagrees with the observer's {x.rider_torque_est_nm:.1f} N·m "
+                f"by {err:+.1f} N·m (limit {limit:g} N·m)")
+    est_l, est_r = x.rider_torque_est_l_nm, x.rider_torque_est_r_nm
+    if est_l is None or est_r is None:
         return None
-    return (f"rim torque {rim:.1f} N·m disagrees with the observer's {x.rider_torque_est_nm:.1f} N·m "
-            f"by {err:+.1f} N·m (limit {limit:g} N·m)")
+    err_l = x.rim_torque_l_nm - est_l
+    err_r = x.rim_torque_r_nm - est_r
+    if -limit <= err_l <= limit and -limit <= err_r <= limit:
+        return None
+    node, tau, est, e = ((NodeId.RIM_L, x.rim_torque_l_nm, est_l, err_l) if abs(err_l) >= abs(err_r)
+                         else (NodeId.RIM_R, x.rim_torque_r_nm, est_r, err_r))
+    return (f"rim torque {tau:.1f} N·m on {node.name} disagrees with the observer's {est:.1f} N·m "
+            f"for that wheel by {e:+.1f} N·m (limit {limit:g} N·m)")
 
 
 def detect_rim_not_neutral(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
@@ -322,11 +354,18 @@ def detect_input_invalid(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str |
     # the sum are not plausible inputs either, and are then named below or reported here).
     total = (x.speed_m_s + x.pitch_rad + x.pitch_rate_rad_s + x.slope_rad + x.rider_torque_est_nm
              + x.rim_torque_l_nm + x.rim_torque_r_nm + x.supply_voltage_v + x.motor_temp_c[0] + x.motor_temp_c[1])
+    for est in (x.rider_torque_est_l_nm, x.rider_torque_est_r_nm):
+        if est is not None:
+            total += est
     if math.isfinite(total):
         return None
     for name in _FLOAT_FIELDS:
         value = getattr(x, name)
         if not math.isfinite(value):
+            return f"input invalid: {name} = {value!r} is not finite"
+    for name in ("rider_torque_est_l_nm", "rider_torque_est_r_nm"):
+        value = getattr(x, name)
+        if value is not None and not math.isfinite(value):
             return f"input invalid: {name} = {value!r} is not finite"
     for m in range(2):
         if not math.isfinite(x.motor_temp_c[m]):
@@ -344,6 +383,60 @@ def detect_operator_stop(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str |
 
 def detect_assist_off(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
     return "assist switched OFF: controlled stop" if ev.x.request.assist_mode == AssistMode.OFF else None
+
+
+# --- group checks: several rows proved clear at once (Interlock.group) ----------------------
+# Each returns True only where every row of its group returns None with strict=True; the
+# rows' own detectors stay the definition (tests/unit/test_safety_groups.py checks both).
+
+_NODE_BAD_STATES = (MotorState.FAULT, MotorState.TIMEOUT_LATCHED)
+
+
+def nodes_clear(ev: Evidence, cfg: SafetyConfig) -> bool:
+    """Stale, rejected, lost, health lost, motor fault and timeout, temperature rows."""
+    x = ev.x
+    sp = cfg.stale_periods
+    t = x.ticks_since_valid
+    if not (t[0] < sp and t[1] < sp and t[2] < sp and t[3] < sp and t[4] < sp):
+        return False
+    if any(ev.reject_level):
+        return False
+    hv = x.motor_health_valid
+    if not (hv[0] and hv[1]):
+        return False
+    if not ev.motor_grace:
+        bits, st = x.motor_fault_bits, x.motor_state
+        if bits[0] or bits[1] or st[0] in _NODE_BAD_STATES or st[1] in _NODE_BAD_STATES:
+            return False
+    cool = cfg.temp_high_c - cfg.temp_hysteresis_c
+    temp = x.motor_temp_c
+    return temp[0] <= cool and temp[1] <= cool
+
+
+def supply_bus_clear(ev: Evidence, cfg: SafetyConfig) -> bool:
+    """Bus-off, error-passive, supply low and critical rows."""
+    x = ev.x
+    bs = x.bus_state
+    if bs == BusState.ERROR_PASSIVE or bs == BusState.BUS_OFF:
+        return False
+    return not _voltage_trusted(x) or x.supply_voltage_v >= cfg.voltage_low_v + cfg.voltage_hysteresis_v
+
+
+def overruns_clear(ev: Evidence, cfg: SafetyConfig) -> bool:
+    """Both overrun rows (SafetyConfig keeps the stop count below the fault count)."""
+    return ev.x.consecutive_overruns < cfg.overrun_stop_count
+
+
+def operator_clear(ev: Evidence, cfg: SafetyConfig) -> bool:
+    """Operator stop and assist-off rows."""
+    req = ev.x.request
+    return not req.stop and req.assist_mode != AssistMode.OFF
+
+
+def speed_clear(ev: Evidence, cfg: SafetyConfig) -> bool:
+    """Overspeed and downhill rows: slower than the downhill clear speed, which lies below
+    the overspeed clear speed (SafetyConfig: downhill_speed_m_s < overspeed_m_s)."""
+    return abs(ev.x.speed_m_s) <= cfg.downhill_speed_m_s - cfg.overspeed_hysteresis_m_s
 
 
 # --- the table -----------------------------------------------------------------------------
@@ -428,8 +521,8 @@ def build_interlocks() -> tuple[Interlock, ...]:
                   onset="tip_onset_s"),
         *_node_rows(),
         Interlock(FaultCode.RIM_DISAGREE, "rim sensor implausible", detect_rim_disagree, Action.SAFE_STOP,
-                  detection=("abs(τ_rim,l + τ_rim,r − d̂_rider) > {rim_disagree_nm:g} N·m for {rim_disagree_s:g} s "
-                             "(both rims fresh)"),
+                  detection=("abs(τ_rim,l + τ_rim,r − d̂_rider) or, per wheel, abs(τ_rim,w − r̂_w) > "
+                             "{rim_disagree_nm:g} N·m for {rim_disagree_s:g} s (both rims fresh)"),
                   clear="disagreement <= {rim_disagree_clear_nm:g} N·m",
                   sensorless_action=Action.DERATE, latch=True, onset="rim_disagree_s", scale=rim_loss_scale),
         Interlock(FaultCode.LOOP_OVERRUN, "loop overruns", bind(detect_overruns, "overrun_stop_count"), Action.SAFE_STOP,
@@ -468,7 +561,28 @@ def build_interlocks() -> tuple[Interlock, ...]:
     ]
     codes = [r.code for r in rows]
     assert len(set(codes)) == len(codes), "duplicate FaultCode in the interlock table"
-    return tuple(rows)
+    return tuple(replace(r, group=_group_of(r.code)) for r in rows)
+
+
+def _group_of(code: FaultCode) -> Group | None:
+    """The group check of each row (Interlock.group); None: the row is checked alone."""
+    if code in _NODE_CODES:
+        return nodes_clear
+    return _GROUPS.get(code)
+
+
+_NODE_CODES = frozenset({
+    *STALE_CODES, *REJECTED_CODES,
+    *(FaultCode[f"{n.name}_{what}"] for n in MOTORS
+      for what in ("FAULT", "TIMEOUT", "LOST", "HEALTH_LOST", "TEMP_HIGH", "TEMP_CRITICAL")),
+})
+_GROUPS: dict[FaultCode, Group] = {
+    FaultCode.BUS_OFF: supply_bus_clear, FaultCode.BUS_ERROR_PASSIVE: supply_bus_clear,
+    FaultCode.VOLTAGE_LOW: supply_bus_clear, FaultCode.VOLTAGE_CRITICAL: supply_bus_clear,
+    FaultCode.LOOP_OVERRUN: overruns_clear, FaultCode.LOOP_OVERRUN_FAULT: overruns_clear,
+    FaultCode.OPERATOR_STOP: operator_clear, FaultCode.ASSIST_OFF: operator_clear,
+    FaultCode.OVERSPEED: speed_clear, FaultCode.OVERSPEED_DOWNHILL: speed_clear,
+}
 
 
 INTERLOCKS: tuple[Interlock, ...] = build_interlocks()

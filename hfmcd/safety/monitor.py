@@ -25,6 +25,8 @@ Counting is in update calls: call ``update`` exactly once per control period.
 
 from __future__ import annotations
 
+from itertools import compress, repeat
+from operator import is_not
 from typing import NamedTuple
 
 from hfmcd.safety.codes import ACTION_STATE, Action, FaultCode
@@ -50,6 +52,8 @@ class RowState(NamedTuple):
 
 
 IDLE = RowState()
+_NONES = repeat(None)
+_IDLES = repeat(IDLE)
 
 
 class SafetyMonitorState(NamedTuple):
@@ -99,6 +103,14 @@ class SafetyMonitor:
         }
         self._detects = tuple(r.detect for r in interlocks)
         self._idle_rows = (IDLE,) * len(interlocks)
+        # rows sharing a group check (Interlock.group), and the rows checked alone
+        groups: dict[object, list[int]] = {}
+        for i, r in enumerate(interlocks):
+            if r.group is not None:
+                groups.setdefault(r.group, []).append(i)
+        self._groups = tuple((check, tuple(ix)) for check, ix in groups.items())
+        self._alone = tuple(i for i, r in enumerate(interlocks) if r.group is None)
+        self._indices = range(len(interlocks))
 
     def initial_state(self) -> SafetyMonitorState:
         """Switch-on: STANDBY, nothing active, assist scale 0."""
@@ -203,7 +215,9 @@ class SafetyMonitor:
         elif new in (SafetyState.ACTIVE, SafetyState.DEGRADED):
             motor_mode = MotorMode.TORQUE
         elif new == SafetyState.SAFE_STOP:
-            motor_mode = MotorMode.DAMPING
+            # the assist ramps out through the torque path; then the motors damp (DAMPING
+            # ignores the torque field, so it cannot carry the ramp)
+            motor_mode = MotorMode.TORQUE if scale > 0.0 else MotorMode.DAMPING
         else:
             motor_mode = MotorMode.DISABLED
 
@@ -237,52 +251,72 @@ class SafetyMonitor:
         the lowest DERATE scale, whether any row is latched, and the first reason of a
         latched row whose cause persists (motor-clearable rows excepted: CLEAR_FAULT is
         what clears them).
+
+        Cost: a group check proves a whole group of rows clear in one call (their detectors
+        are not run), and only rows with a condition or a memory are stepped; every other
+        row is idle and stays so.
         """
         cfg = self.config
-        whys: list[str | None] | None = None
-        if prev_rows is self._idle_rows:
-            # Fast path, the usual period: nothing active or counting, so each row's strict
-            # flag is just "cannot trip here"; when no condition holds, nothing changes.
-            whys = [detect(ev, cfg, not ok) for detect, ok in zip(self._detects, can_trip)]
-            if not any(whys):
+        detects = self._detects
+        idle = prev_rows is self._idle_rows
+        whys: list[str | None] = [None] * len(detects)
+        # Each row's strict flag: active (stay until well clear) or cannot trip here.
+        for check, ix in self._groups:
+            if not check(ev, cfg):
+                for i in ix:
+                    whys[i] = detects[i](ev, cfg, not can_trip[i] or (not idle and prev_rows[i].active))
+        for i in self._alone:
+            whys[i] = detects[i](ev, cfg, not can_trip[i] or (not idle and prev_rows[i].active))
+        # the rows with a condition now or a memory from before, in table order (C-level scans)
+        held = compress(self._indices, map(is_not, whys, _NONES))
+        if idle:
+            busy = list(held)
+            if not busy:
                 return self._idle_rows, [], None, 1.0, False, None
-        rows: list[RowState] = []
+        else:
+            busy = sorted({*held, *compress(self._indices, map(is_not, prev_rows, _IDLES))})
+        rows = list(prev_rows)
         ranked: list[tuple[int, int, Fault]] = []
         blocking: str | None = None
         derate = 1.0
         latched_any = False
         cause_present: str | None = None
         clear_hold = self._clear_hold
-        for i, (row, rs, action, trip_ok, onset_need) in enumerate(
-                zip(self.interlocks, prev_rows, actions, can_trip, self._onset)):
-            why = whys[i] if whys is not None else row.detect(ev, cfg, rs.active or not trip_ok)
+        interlocks, onsets = self.interlocks, self._onset
+        all_idle = True
+        for i in busy:
+            row, rs, action, trip_ok = interlocks[i], prev_rows[i], actions[i], can_trip[i]
+            why = whys[i]
             if why is None:
                 if not rs.active:
-                    rows.append(IDLE)
+                    rows[i] = IDLE
                     continue
                 if rs.latched:
                     rs = rs._replace(onset=0)
                 elif not trip_ok or rs.clear + 1 >= clear_hold:
-                    rows.append(IDLE)
+                    rows[i] = IDLE
                     continue
                 else:
                     rs = RowState(True, False, 0, rs.clear + 1, rs.reason)
             else:
                 if blocking is None and action >= Action.SAFE_STOP:
                     blocking = why
-                onset = min(rs.onset + 1, onset_need)
+                onset = min(rs.onset + 1, onsets[i])
                 if rs.active and not rs.latched and not trip_ok:
                     # The stop it asked for is over (PX4: removed on disarm); now it only blocks.
-                    rows.append(RowState(False, False, onset, 0, ""))
+                    rows[i] = RowState(False, False, onset, 0, "")
+                    all_idle = False
                     continue
                 if rs.active:
                     rs = RowState(True, rs.latched or latches(row, action), onset, 0, why)
-                elif trip_ok and onset >= onset_need:
+                elif trip_ok and onset >= onsets[i]:
                     rs = RowState(True, latches(row, action), onset, 0, why)
                 else:
-                    rows.append(RowState(False, False, onset, 0, ""))
+                    rows[i] = RowState(False, False, onset, 0, "")
+                    all_idle = False
                     continue
-            rows.append(rs)
+            rows[i] = rs
+            all_idle = False
             if rs.latched:
                 latched_any = True
                 action = max(action, Action.SAFE_STOP)   # a latch outranks a later mode change
@@ -293,7 +327,7 @@ class SafetyMonitor:
             shown = why if why is not None else rs.reason + (" [cause gone]" if rs.latched else " [clearing]")
             ranked.append((-action, i, Fault(row.code, action, shown, rs.latched)))
         ranked.sort(key=lambda t: (t[0], t[1]))
-        new_rows = self._idle_rows if all(r is IDLE for r in rows) else tuple(rows)
+        new_rows = self._idle_rows if all_idle else tuple(rows)
         return new_rows, [f for _, _, f in ranked], blocking, derate, latched_any, cause_present
 
     def _waiting_reason(self, x: SafetyInputs, blocking: str | None, still: bool, clearing: bool,

@@ -40,6 +40,7 @@ from hfmcd.sim.rider import (HandsOff, OneHandStrokes, Overlay, PushStrokes, Rid
                              Sequence, SteadyPush, WheelieAction)
 from hfmcd.sim.scenarios import Course, Scenario, Segment, level_course
 from hfmcd.sim.sensors import SensorParameters
+from hfmcd.sim.truth import with_simulated_calibration
 from hfmcd.sim.simulation import ChairSimulation
 from hfmcd.types import GRAVITY_M_S2, AssistMode, OperatorRequest, SafetyState, TickInput
 
@@ -54,8 +55,9 @@ SLOPE_RAD = 0.05
 # =============================================================================== building
 
 def config(changes: Mapping[str, Any] | None = None) -> CoreConfig:
-    """The CoreConfig of the default parameters with ``changes`` (validated by the schema)."""
-    return core_config(default_params().with_changes(dict(changes or {})))
+    """The CoreConfig of the default parameters with ``changes`` (validated by the schema),
+    calibrated as the simulated chair is (:mod:`hfmcd.sim.truth`)."""
+    return core_config(with_simulated_calibration(default_params()).with_changes(dict(changes or {})))
 
 
 def after_startup(pattern: RiderPattern, start_s: float = HOLD_S) -> RiderPattern:

@@ -156,23 +156,37 @@ class Scenario:
 _UP = 0.05          # rad, 2.9° (1:20), a ramp a rider climbs with some effort
 _CROSS = 0.05       # rad, right side lower: a steep pavement camber
 
+#: Every scenario begins as a rider arms the assist: seated at rest on level ground, hands
+#: off the rims, for this long. The daemon arms after every node is fresh and the chair has
+#: stood still with neutral rims for safety.startup_s (1 s, ≈ 1.0 s from switch-on), then
+#: soft-starts over safety.scale_rise_s (0.5 s). A chair cannot arm on a slope (holding it
+#: with the rims reads as a push) nor rolling, so slopes are reached from level ground.
+ARM_S = 1.5
+
 _LEVEL_STROKES = PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=20.0, variability=0.1, seed=1)
-_UPHILL_STROKES = PushStrokes(peak_nm=25.0, push_s=0.5, recovery_s=0.45, start_s=0.5,
-                              stop_s=22.0, lean_rad=-0.08, base_lean_rad=-0.12,
+_UPHILL_STROKES = PushStrokes(peak_nm=25.0, push_s=0.5, recovery_s=0.45, start_s=ARM_S + 0.5,
+                              stop_s=ARM_S + 22.0, lean_rad=-0.08, base_lean_rad=-0.12,
                               variability=0.1, seed=2)
-_BRAKING = PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=5.0, stop_s=26.0,
-                       lean_rad=0.0, variability=0.1, seed=3, braking=True)
-_CROSS_STROKES = PushStrokes(peak_nm=12.0, start_s=0.5, stop_s=20.0)
+# parked on the level with the casters' chord point 0.12 m short of the crest's blend (the
+# level ends at 0.6 m, its blend begins at 0.35 m, the chord point is 0.23 m ahead of the
+# rear wheels): two strokes roll it over (at ≈ 4.7 s unassisted), hands off, braking grips
+_DOWNHILL = Overlay((
+    PushStrokes(peak_nm=15.0, start_s=ARM_S, stop_s=ARM_S + 2.0),
+    PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=ARM_S + 6.5, stop_s=ARM_S + 27.5,
+                lean_rad=0.0, variability=0.1, seed=3, braking=True)))
+_CROSS_STROKES = PushStrokes(peak_nm=12.0, start_s=ARM_S, stop_s=ARM_S + 19.5)
 # the push at 13 s: 26 N·m a rim, 52 N·m in all, 1.5 τ* of the default chair (τ* ≈ 34.5 N·m,
 # docs/simulator.md), the plant tests' hard push: the casters lift for 0.35 s, to 0.046 rad
-_WHEELIE = Overlay((WheelieAction(start_s=2.0, lift_s=0.5, hold_s=4.0, lower_s=1.5),
+# the wheelie alone (the tour's last part): with the assist the push above is no longer 1.5 τ*
+_WHEELIE_BALANCE = WheelieAction(start_s=2.0, lift_s=0.5, hold_s=4.0, lower_s=1.5)
+_WHEELIE = Overlay((_WHEELIE_BALANCE,
                     PushStrokes(peak_nm=26.0, push_s=0.3, recovery_s=0.0, start_s=13.0,
                                 stop_s=13.1, lean_rad=0.0)))
 _ONE_HAND = Overlay((
     OneHandStrokes(side="right", peak_nm=10.0, rise_s=1.0, fall_s=0.5, recovery_s=0.6,
-                   start_s=0.5, stop_s=7.0),
+                   start_s=ARM_S + 0.5, stop_s=ARM_S + 7.0),
     OneHandStrokes(side="right", peak_nm=12.0, rise_s=0.4, fall_s=0.4, recovery_s=0.7,
-                   jab_nm=8.0, jab_s=0.08, start_s=8.0, stop_s=24.0)))
+                   jab_nm=8.0, jab_s=0.08, start_s=ARM_S + 8.0, stop_s=ARM_S + 24.0)))
 
 _TOUR_COURSE = Course((
     Segment(15.0),
@@ -195,7 +209,7 @@ _TOUR_RIDER = Sequence((
                        lean_rad=0.0, seed=13, braking=True)),
     (54.0, PushStrokes(peak_nm=12.0, stop_s=14.0)),
     (70.0, _ONE_HAND),
-    (96.0, _WHEELIE),
+    (96.0, _WHEELIE_BALANCE),
 ))
 
 
@@ -205,28 +219,34 @@ SCENARIOS: dict[str, Scenario] = {
                  description="rider seated, hands off, level: observer drift and calibration"),
         Scenario("level", 30.0, level_course(), _LEVEL_STROKES, seed=101,
                  description="push strokes (fig. 5.14) for 19 s, then coasting to rest"),
-        Scenario("uphill", 30.0,
+        Scenario("uphill", 30.0 + ARM_S,
                  Course((Segment(3.0), Segment(60.0, along_slope_rad=_UP), Segment(50.0))),
                  _UPHILL_STROKES, seed=102,
-                 description="onto a 1:20 ramp, hard strokes leaning forward; at 22 s the "
-                             "rider lets go and the chair rolls back (fig. 4.9)"),
-        Scenario("downhill", 30.0,
-                 Course((Segment(1.0), Segment(60.0, along_slope_rad=-_UP), Segment(50.0))),
-                 _BRAKING, seed=103, initial_speed_m_s=0.8,
-                 description="rolls over the crest of a 1:20 ramp, hands off, then braking "
-                             "grips from 5 s (fig. 4.10)"),
-        Scenario("cross-slope", 30.0, Course((Segment(100.0, cross_slope_rad=_CROSS),)),
-                 _CROSS_STROKES, seed=104, initial_speed_m_s=1.0,
-                 description="equal strokes on a 1:20 camber, right side lower: gravity turns "
-                             "the chair downhill (figs. 4.3, 4.19–4.22)"),
+                 description="armed at rest on the level, onto a 1:20 ramp, hard strokes leaning "
+                             "forward; at 23.5 s the rider lets go and the chair rolls back "
+                             "(fig. 4.9)"),
+        Scenario("downhill", 30.0 + ARM_S,
+                 Course((Segment(0.6), Segment(60.0, along_slope_rad=-_UP), Segment(50.0))),
+                 _DOWNHILL, seed=103,
+                 description="armed at rest on the level, two strokes to the crest of a 1:20 "
+                             "ramp, over it hands off, braking grips from 8 s (fig. 4.10)"),
+        Scenario("cross-slope", 30.0 + ARM_S,
+                 Course((Segment(2.0), Segment(100.0, cross_slope_rad=_CROSS))),
+                 _CROSS_STROKES, seed=104,
+                 description="armed at rest on the level, then equal strokes onto a 1:20 camber, "
+                             "right side lower: gravity turns the chair downhill "
+                             "(figs. 4.3, 4.19–4.22)"),
         Scenario("wheelie", 20.0, level_course(), _WHEELIE, seed=105,
                  description="wheelie balanced for 4 s from 2 s, lowered; a hard push at 13 s "
-                             "lifts the casters briefly (fig. 4.8 zone B, fig. 3.14)"),
-        Scenario("one-hand", 30.0, level_course(), _ONE_HAND, seed=106,
-                 description="right hand only: slow strokes turn the chair (to 7 s), strokes "
-                             "with a torque-rate jab ask to go straight (figs. 6.4, 6.8, 6.9)"),
+                             "lifts the casters briefly without assist (fig. 4.8 zone B, fig. "
+                             "3.14); assisted, it reaches the tip-over zone C"),
+        Scenario("one-hand", 30.0 + ARM_S, level_course(), _ONE_HAND, seed=106,
+                 description="armed at rest, then right hand only: slow strokes turn the chair "
+                             "(2–8.5 s), strokes with a torque-rate jab ask to go straight "
+                             "(figs. 6.4, 6.8, 6.9)"),
         Scenario("tour", 118.0, _TOUR_COURSE, _TOUR_RIDER, seed=107,
-                 description="level, uphill, level, downhill, cross slope, one-hand, wheelie"),
+                 description="level, uphill, level, downhill, cross slope, one-hand, wheelie "
+                             "(held, without the wheelie scenario's hard push)"),
     )
 }
 

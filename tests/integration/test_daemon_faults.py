@@ -23,15 +23,18 @@ from test_daemon_support import (
     check_record_consistent,
     commands_zero_from,
     level,
+    states,
 )
 
 from hfmcd.bus import line_rate_hz
+from hfmcd.params.tunables import TUNABLES
 from hfmcd.protocol import MotorFault, MotorHealth
 from hfmcd.sim.rider import PushStrokes, SteadyPush
 from hfmcd.sim.scenarios import Course, Segment
 from hfmcd.types import BusState, MotorMode, NodeId, SafetyState
 
 PERIOD_S = 0.002
+MAX_TORQUE_NM = TUNABLES.defaults()["limits.max_torque_nm"]
 SHUTDOWN_S = 0.2          # the controlled stop at the end is not under test here
 
 
@@ -85,6 +88,28 @@ def run_start(holds, end: int) -> int:
     return t
 
 
+def assert_ramped_out(drive: Drive, rec: Record, stop: int, ramp_s: float = 0.5) -> None:
+    """SAFE_STOP from full assist at ``stop``: the assist scale falls linearly to 0 over
+    ``ramp_s`` while the motors stay in TORQUE, each command within its scale of the torque
+    limit (the limiter acts after the scale); then DAMPING, the motor path being healthy."""
+    n = periods(ramp_s)
+    outs = [o for o in drive.outputs if stop <= o.tick < stop + n]
+    assert len(outs) == n and all(o.safety.state == SafetyState.SAFE_STOP for o in outs)
+    # k + 1 float subtractions of dt/ramp_s from 1: 1e-12 covers their rounding
+    for k, o in enumerate(outs[:-1]):
+        assert o.safety.assist_scale == pytest.approx(1.0 - (k + 1) / n, abs=1e-12), o.tick
+        assert o.motor_mode == MotorMode.TORQUE
+        bound = o.safety.assist_scale * MAX_TORQUE_NM
+        assert abs(o.torque_l_nm) <= bound and abs(o.torque_r_nm) <= bound, o.tick
+    assert outs[-1].safety.assist_scale == 0.0 and outs[-1].motor_mode == MotorMode.DAMPING
+    # the frames sent say the same: TORQUE in the ramp, then DAMPING
+    modes = [c.mode for t, c in rec.torque_commands() if rec.t_of(stop) <= t < rec.t_of(stop + n + periods(0.1))]
+    assert modes == sorted(modes, key=lambda m: m == MotorMode.DAMPING)
+    assert set(modes) == {MotorMode.TORQUE, MotorMode.DAMPING}
+    # the rider was pushing: the ramp carried torque, which is what it is for
+    assert max(abs(o.torque_l_nm) + abs(o.torque_r_nm) for o in outs[:n // 4]) > 1.0
+
+
 def finish(drive: Drive) -> Record:
     rec = drive.record()
     check_record_consistent(rec, drive)
@@ -121,9 +146,7 @@ def test_a_silent_sensor_node_stops_the_assist_on_its_third_missing_period(drive
     assert reason_of(rec, stop).startswith(f"{node} stale:")
     # assist zero at the latest safe_stop_ramp_s (0.5 s) later; DAMPING is not torque
     assert commands_zero_from(rec, rec.t_of(stop + periods(0.5)))
-    # SAFE_STOP damps: the motor path is healthy
-    assert {c.mode for t, c in rec.torque_commands()
-            if rec.t_of(stop) <= t < rec.t_of(stop + periods(0.5))} == {MotorMode.DAMPING}
+    assert_ramped_out(d, rec, stop)
 
 
 def test_a_silent_motor_node_stops_at_6_ms_and_faults_at_100_ms(drive):
@@ -227,8 +250,11 @@ def test_error_passive_halves_the_assist_at_once(drive):
     assert msg["assist_scale"] == 0.5
     # the error frame itself is in the record
     assert any(m["is_error"] for m in rec.data("/can/rx"))
-    # ×0.5: every command the limiter did not clip is half the controllers' request
-    cmds = [c for c in rec.data("/command") if c["tick"] >= degraded and c["motor_mode"] == "TORQUE"]
+    # ×0.5: every command the limiter did not clip while DEGRADED is half the controllers'
+    # request (the shutdown's controlled stop at the end ramps from there to 0)
+    st = states(rec)
+    cmds = [c for c in rec.data("/command") if c["tick"] >= degraded and c["motor_mode"] == "TORQUE"
+            and st[c["tick"]] == "DEGRADED"]
     unclipped = [c for c in cmds if not c["limited"]]
     assert len(unclipped) > periods(0.5)                  # not a vacuous check
     for c in unclipped:
@@ -296,15 +322,26 @@ def test_rims_stuck_under_a_push_stop_after_half_a_second_and_fault_at_standstil
                for f in [m for m in rec.data("/safety") if m["tick"] == fault][-1]["faults"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "hfmcd.safety RIM_DISAGREE compares the rim *sum* with d̂_l + d̂_r: with RIM_L stuck at "
-    "0 N·m under a steady 12 N·m push on each rim the chair turns (feedforward on the right "
-    "wheel only, the lateral rejection pushing the left wheel backwards: yaw ≈ 4.5 rad/s in "
-    "the simulation) and |Σrim − Σd̂| dips below 10 N·m again and again, so the 0.5 s onset "
-    "never completes and the chair spins in ACTIVE for seconds; a per-wheel comparison "
-    "(|τ_rim,l − d̂_l|, |τ_rim,r − d̂_r|) would see 11–14 N·m on the left all the time"))
+def _wheel_disagrees(rec: Record, limit_nm: float):
+    """Whether a tick's left rim disagrees with the observer's rider torque on the left
+    wheel, r̂_l = d̂_l + ½ m g r sin β̂ (the gravity term is what `/state`'s sum adds to
+    d̂_l + d̂_r), by more than ``limit_nm``."""
+    ticks, state = rec.by_tick("/tick"), rec.by_tick("/state")
+
+    def holds(t: int) -> bool:
+        e = state[t]
+        est_l = e["d_hat_l_nm"] + 0.5 * (e["rider_torque_est_nm"] - e["d_hat_l_nm"] - e["d_hat_r_nm"])
+        return abs(ticks[t]["rim_torque_l_nm"] - est_l) > limit_nm
+    return holds
+
+
 def test_one_rim_stuck_under_a_push_stops_the_assist(drive):
-    _rim_stuck_run(drive, ("RIM_L",))
+    rec, k = _rim_stuck_run(drive, ("RIM_L",))
+    stop = tick_of(rec, "SAFE_STOP", k)
+    # the per-wheel check: on the 250th period of the left wheel's disagreement (0.5 s onset)
+    assert stop == run_start(_wheel_disagrees(rec, 10.0), stop) + periods(0.5) - 1
+    assert reason_of(rec, stop).startswith("rim torque") and "on RIM_L disagrees" in reason_of(rec, stop)
+    assert commands_zero_from(rec, rec.t_of(stop + periods(0.5)))
 
 
 # -- overspeed downhill -----------------------------------------------------------------------

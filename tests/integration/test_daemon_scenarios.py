@@ -12,14 +12,12 @@ from __future__ import annotations
 import pytest
 from test_daemon_support import Drive, check_record_consistent, pushes, states
 
+from hfmcd.params.tunables import TUNABLES
 from hfmcd.sim.scenarios import SCENARIOS
 from hfmcd.types import SafetyState
 
-NEVER_ARMS = ("starts rolling (initial speed or slope) and never stands still with neutral rims "
-              "for safety.startup_s (1 s), so the daemon never leaves STANDBY "
-              "(hfmcd.sim.scenarios: the scenario should begin with the chair at rest)")
-
-# chair time each scenario runs for: arming (1 s), soft start (0.5 s) and a few strokes
+# chair time each scenario runs for: arming (≈ 1 s at rest, hfmcd.sim.scenarios.ARM_S),
+# soft start (0.5 s) and a few strokes (the whole tour is the slow test)
 SHORT_S = {
     "standstill": 4.0,
     "level": 6.0,
@@ -30,20 +28,17 @@ SHORT_S = {
     "one-hand": 8.0,
     "tour": 8.0,
 }
-XFAIL = {
-    "uphill": NEVER_ARMS,
-    "downhill": NEVER_ARMS,
-    "cross-slope": NEVER_ARMS,
-    "one-hand": ("the right-hand strokes begin at 0.5 s, before the 1 s of standstill with neutral "
-                 "rims that arming needs; the chair then rolls, and the daemon arms only at 26.3 s, "
-                 "after the strokes end at 24 s: no stroke is ever assisted (hfmcd.sim.scenarios)"),
-}
 PUSH_NM = 10.0          # a push: both rims together above this (a hand resting is < 3 N·m)
+# one hand on one rim: strokes of 10 N·m peak, read lower as the rim runs away from the hand
+# (hfmcd.sim.rider.hand_limited): 9 N·m at most once the assist rolls the chair; still twice
+# a resting hand
+PUSH_NM_OF = {"one-hand": 6.0}
 # Assist at least 0.3 of the rider's torque on average while pushing: the feedforward gain
 # is α = 1.5 (feedforward.alpha); its low-pass against 0.4 s strokes and the torque-rate
 # limiter take at most half of it, the tip-over factor (4.7) in a wheelie at most another
 # half: 1.5 · 0.5 · 0.5 ≈ 0.37 > 0.3. An assist that does not follow the rider gives ≈ 0.
 MIN_ASSIST_RATIO = 0.3
+MAX_TORQUE_NM = TUNABLES.defaults()["limits.max_torque_nm"]
 
 
 def test_every_scenario_of_the_simulator_is_covered():
@@ -64,9 +59,7 @@ def drive(tmp_path):
         d.close()
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=XFAIL[n])) if n in XFAIL else n
-    for n in SHORT_S])
+@pytest.mark.parametrize("name", list(SHORT_S))
 def test_scenario_arms_assists_and_records_everything(drive, name):
     d = drive(name, duration_s=SHORT_S[name], shutdown_max_s=1.0)
     d.run_to_end()
@@ -78,12 +71,18 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
     st = states(rec)
     assert "ACTIVE" in st.values(), f"never ACTIVE: {[m['reason'] for m in rec.data('/safety')]}"
     cmd = rec.by_tick("/command")
-    # no torque outside ACTIVE and DEGRADED (STANDBY, SAFE_STOP's damping, FAULT, ESTOP)
-    for tick, c in cmd.items():
-        if st[tick] not in ("ACTIVE", "DEGRADED"):
-            assert c["motor_mode"] != "TORQUE" or (c["torque_l_nm"], c["torque_r_nm"]) == (0.0, 0.0), tick
+    # no torque outside ACTIVE and DEGRADED (STANDBY, FAULT, ESTOP) but the assist ramping
+    # out in SAFE_STOP (the shutdown's controlled stop): there within its scale of the limit
+    for out in d.outputs:
+        c = cmd[out.tick]
+        assert c["motor_mode"] == out.motor_mode.name, out.tick
+        if st[out.tick] in ("ACTIVE", "DEGRADED") or c["motor_mode"] != "TORQUE":
+            continue
+        assert st[out.tick] == "SAFE_STOP", out.tick
+        bound = out.safety.assist_scale * MAX_TORQUE_NM
+        assert abs(c["torque_l_nm"]) <= bound and abs(c["torque_r_nm"]) <= bound, out.tick
 
-    pushed = [k for k in pushes(rec, PUSH_NM) if st[k] == "ACTIVE"]
+    pushed = [k for k in pushes(rec, PUSH_NM_OF.get(name, PUSH_NM)) if st[k] == "ACTIVE"]
     if name == "standstill":
         # hands off: nothing to assist, and the assist must not move the chair by itself
         assert not pushes(rec, PUSH_NM)
@@ -97,15 +96,11 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "ESTOP at 13.1 s, on the tour's first ramp (1:20 up): while the rider is in the recovery "
-    "of a stroke (rim torque 0) the forward attenuation (fig. 4.5, hfmcd.control.attenuation "
-    "via hfmcd.core) commands its full 30 N·m on each wheel and is not scaled by the tip-over "
-    "factor (4.7); the chair rears into a wheelie and the tip-over interlock ESTOPs "
-    "(pitch 0.18 rad, predicted 0.31 rad)"))
 def test_the_whole_tour_runs_without_a_fault_or_an_estop(drive):
     """All 118 s of the tour (level, up, down, cross slope, one-hand, wheelie) in one run:
-    the rider is assisted and nothing latches. Stops at the first FAULT or ESTOP."""
+    nothing latches. Stops at the first FAULT or ESTOP. (Not assisted throughout: the
+    rider's timeline is the unassisted chair's, the assisted chair reaches the downhill at
+    2.15 m/s at 19 s and its downhill-overspeed stop runs until it rests, docs/simulator.md.)"""
     d = drive("tour", record=False, shutdown_max_s=0.2)
     d.armed()
     out = d.until(lambda o: o.safety.state in (SafetyState.FAULT, SafetyState.ESTOP) or d.chair.done,

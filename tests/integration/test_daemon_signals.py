@@ -21,9 +21,11 @@ from pathlib import Path
 import pytest
 from test_daemon_support import Record
 
+from hfmcd.params.tunables import TUNABLES
 from hfmcd.types import MotorMode
 
 DEADLINE_S = 60.0
+PERIOD_S = 0.002        # the default loop.rate_hz, 500 Hz
 
 
 def start(record_dir: Path) -> tuple[subprocess.Popen[str], queue.Queue[str]]:
@@ -93,7 +95,15 @@ def test_a_signal_stops_the_assist_disables_the_motors_finishes_the_record_and_e
     before = [c for t, c in commands if t_stop - 500_000_000 <= t < t_stop]
     assert any(c.mode == MotorMode.TORQUE and c.torque_nm != 0.0 for c in before), \
         "the signal came while nothing was assisted: the test shows nothing"
-    assert all(c.mode != MotorMode.TORQUE or c.torque_nm == 0.0 for t, c in commands if t >= t_stop)
+    # from the stop on, the assist ramps out: TORQUE within the falling scale of the torque
+    # limit for safety.safe_stop_ramp_s (0.5 s, 250 periods), then no torque at all
+    ramp = round(TUNABLES.defaults()["safety.safe_stop_ramp_s"] / PERIOD_S)
+    limit_nm = TUNABLES.defaults()["limits.max_torque_nm"]
+    for t, c in commands:
+        if t >= t_stop and c.mode == MotorMode.TORQUE:
+            k = rec.tick_at(t) - stop["tick"] + 1          # the stop period is the ramp's first
+            # + 0.005 N·m: half the frame's 0.01 N·m step (DBC TorqueCmd_L_Torque), the frame's rounding
+            assert k < ramp and abs(c.torque_nm) <= (1.0 - k / ramp) * limit_nm + 0.005, (k, c)
     last_two = commands[-2:]
     assert [c.mode for _, c in last_two] == [MotorMode.DISABLED] * 2
     assert {int(c.side) for _, c in last_two} == {0, 1}

@@ -41,9 +41,9 @@ def test_privileges_of_the_command_table():
     read = {n for n, c in COMMANDS.items() if c.privilege is Privilege.READ}
     write = {n for n, c in COMMANDS.items() if c.privilege is Privilege.WRITE}
     assert read == {"status", "param.list", "param.get", "param.diff", "param.list_profiles",
-                    "calibrate.status", "identify.status"}
+                    "calibrate.status", "balance.status", "identify.status"}
     assert write == set(COMMANDS) - read
-    assert {"param.set", "param.save", "mode", "reset", "stop", "calibrate", "identify", "identify.apply",
+    assert {"param.set", "param.save", "mode", "reset", "stop", "calibrate", "balance", "identify", "identify.apply",
             "commission.cancel"} <= write
 
 

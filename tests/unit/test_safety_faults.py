@@ -5,6 +5,7 @@ assist scale, motor mode, clear condition and hysteresis. Time steps one period 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -25,15 +26,18 @@ def silent(rig: Rig, node: NodeId, periods: int, base=HEALTHY, **changes) -> lis
     return [rig.step(stale(node, k, x)) for k in range(1, periods + 1)]
 
 
-def assert_ramp_to_zero(ds, start: float = 1.0) -> None:
-    """SAFE_STOP: DAMPING, scale falls by dt/ramp a period and is 0 after exactly the ramp time
-    (on that period the stop may already end, when the chair stands still)."""
-    step = CFG.dt_s / CFG.safe_stop_ramp_s
+def assert_ramp_to_zero(ds, start: float = 1.0, cfg=CFG) -> None:
+    """SAFE_STOP: the scale falls by dt/ramp a period, linearly, and is 0 after exactly the
+    ramp time (on that period the stop may already end, when the chair stands still); the
+    motors stay in TORQUE while the scale is above 0 (DAMPING would drop the torque at once:
+    the motor node ignores the torque field in DAMPING), then DAMPING."""
+    step = cfg.dt_s / cfg.safe_stop_ramp_s
     n = math.ceil(start / step - 1e-9)
-    assert all(d.state == SafetyState.SAFE_STOP and d.motor_mode == MotorMode.DAMPING for d in ds[:n - 1])
-    assert ds[0].assist_scale == pytest.approx(start - step, abs=1e-12)  # one float subtraction
-    assert all(b.assist_scale < a.assist_scale for a, b in zip(ds[:n - 1], ds[1:n]))
+    assert all(d.state == SafetyState.SAFE_STOP and d.motor_mode == MotorMode.TORQUE for d in ds[:n - 1])
+    # k + 1 float subtractions of the step: 1e-12 covers their rounding
+    assert all(d.assist_scale == pytest.approx(start - (k + 1) * step, abs=1e-12) for k, d in enumerate(ds[:n - 1]))
     assert ds[n - 2].assist_scale > 0.0 and ds[n - 1].assist_scale == 0.0
+    assert ds[n - 1].motor_mode in (MotorMode.DAMPING, MotorMode.DISABLED)   # DISABLED: the stop ended
 
 
 # --- stale nodes ---------------------------------------------------------------------------
@@ -48,6 +52,29 @@ def test_imu_silent_stops_after_stale_periods() -> None:
     assert d.fault_code == FaultCode.STALE_IMU and codes(d) == ["STALE_IMU"]
     ds = [d] + [rig.step(stale(NodeId.IMU, k)) for k in range(4, 4 + RAMP)]
     assert_ramp_to_zero(ds)
+
+
+def test_safe_stop_ramp_time_is_configurable_and_damps_after_it() -> None:
+    cfg = dataclasses.replace(CFG, safe_stop_ramp_s=0.2)
+    rig = Rig(cfg)
+    rig.activate()
+    moving = healthy(speed_m_s=0.5)          # rolling: the stop cannot end with the ramp
+    ds = [rig.step(stale(NodeId.IMU, k, moving)) for k in range(1, 1 + cfg.stale_periods + 200)]
+    ds = ds[cfg.stale_periods - 1:]
+    assert ds[0].transition and ds[0].state == SafetyState.SAFE_STOP
+    assert_ramp_to_zero(ds, cfg=cfg)
+    n = cfg.ticks(cfg.safe_stop_ramp_s)      # 100 periods
+    assert {(d.state, d.motor_mode, d.assist_scale) for d in ds[n - 1:]} == {
+        (SafetyState.SAFE_STOP, MotorMode.DAMPING, 0.0)}
+
+
+def test_safe_stop_from_a_derate_ramps_from_the_derated_scale() -> None:
+    rig = active_rig()
+    d = rig.run(healthy(bus_state=BusState.ERROR_PASSIVE), 1)[-1]
+    assert (d.state, d.assist_scale) == (SafetyState.DEGRADED, CFG.bus_passive_scale)
+    ds = [rig.step(stale(NodeId.IMU, k, healthy(bus_state=BusState.ERROR_PASSIVE, speed_m_s=0.5)))
+          for k in range(1, 1 + CFG.stale_periods + RAMP)][CFG.stale_periods - 1:]
+    assert_ramp_to_zero(ds, start=CFG.bus_passive_scale)
 
 
 def test_safe_stop_ends_in_standby_at_standstill_then_restarts() -> None:
@@ -323,8 +350,11 @@ def test_downhill_overspeed_stops_with_damping(speed: float, slope: float) -> No
     rig = active_rig()
     ds = rig.run(healthy(speed_m_s=speed, slope_rad=slope), T(CFG.speed_onset_s))
     assert ds[-2].state == SafetyState.ACTIVE
-    assert ds[-1].state == SafetyState.SAFE_STOP and ds[-1].motor_mode == MotorMode.DAMPING
-    assert ds[-1].fault_code == FaultCode.OVERSPEED_DOWNHILL
+    assert ds[-1].state == SafetyState.SAFE_STOP and ds[-1].fault_code == FaultCode.OVERSPEED_DOWNHILL
+    # the assist ramps out (its gravity-attenuating feedback, fig. 4.10, brakes meanwhile), then
+    # the motors damp
+    assert_ramp_to_zero([ds[-1]] + rig.run(healthy(speed_m_s=speed, slope_rad=slope), RAMP))
+    assert rig.decisions[-1].motor_mode == MotorMode.DAMPING
 
 
 @pytest.mark.parametrize("speed, slope", [(1.1, 0.1), (1.1, 0.01), (0.9, -0.1)])
@@ -364,6 +394,50 @@ def test_stuck_rim_sensor_while_the_observer_sees_a_push() -> None:
     # The rider stops: the stop ends in FAULT, not STANDBY, because a sensor lied.
     ds = rig.run(HEALTHY, RAMP)
     assert ds[-1].state == SafetyState.FAULT and ds[-1].fault_code == FaultCode.RIM_DISAGREE
+
+
+def test_one_rim_stuck_while_the_other_pushes_is_seen_per_wheel() -> None:
+    # RIM_L stuck at 0 under a 12 N·m push a rim: the left observer sees the 12 N·m. In the
+    # turn that follows the right one reads 4 N·m low (the yaw inertia split differently), so
+    # the sum is only 8 N·m off, under the bound; the left wheel's own error, 12 N·m, is not.
+    x = dict(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0,
+             rider_torque_est_l_nm=12.0, rider_torque_est_r_nm=8.0)
+    rig = active_rig(healthy(speed_m_s=0.6))
+    ds = rig.run(healthy(**x), T(CFG.rim_disagree_s))
+    assert ds[-2].state == SafetyState.ACTIVE and ds[-1].state == SafetyState.SAFE_STOP
+    assert ds[-1].reason == ("rim torque 0.0 N·m on RIM_L disagrees with the observer's 12.0 N·m for that wheel "
+                             "by -12.0 N·m (limit 10 N·m)")
+    assert ds[-1].fault_code == FaultCode.RIM_DISAGREE and ds[-1].active_faults[0].latched
+
+
+def test_without_per_wheel_estimates_only_the_sum_is_checked() -> None:
+    x = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0)
+    assert x.rider_torque_est_l_nm is None
+    rig = active_rig(healthy(speed_m_s=0.6))
+    assert {d.state for d in rig.run(x, 2 * T(CFG.rim_disagree_s))} == {SafetyState.ACTIVE}   # 8 N·m off
+    with_wheels = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0,
+                          rider_torque_est_l_nm=12.0, rider_torque_est_r_nm=8.0)
+    rig = active_rig(healthy(speed_m_s=0.6))
+    assert rig.run(with_wheels, T(CFG.rim_disagree_s))[-1].state == SafetyState.SAFE_STOP
+
+
+def test_per_wheel_disagreement_clears_at_half_the_bound_and_small_ones_are_tolerated() -> None:
+    rig = active_rig(healthy(request=SENSORLESS))       # SENSORLESS: a derate, which clears
+    off = dict(request=SENSORLESS, rim_torque_l_nm=2.0, rim_torque_r_nm=8.0, rider_torque_est_nm=10.0,
+               rider_torque_est_l_nm=2.0 + 9.0, rider_torque_est_r_nm=8.0 - 9.0)   # 9 N·m each way
+    assert {d.state for d in rig.run(healthy(**off), 2 * STARTUP)} == {SafetyState.ACTIVE}
+    off.update(rider_torque_est_l_nm=2.0 + 11.0, rider_torque_est_r_nm=8.0 - 11.0)
+    assert rig.run(healthy(**off), T(CFG.rim_disagree_s))[-1].state == SafetyState.DEGRADED
+    off.update(rider_torque_est_l_nm=2.0 + 6.0, rider_torque_est_r_nm=8.0 - 6.0)       # above half
+    assert {d.state for d in rig.run(healthy(**off), 2 * HOLD)} == {SafetyState.DEGRADED}
+    off.update(rider_torque_est_l_nm=2.0 + 4.0, rider_torque_est_r_nm=8.0 - 4.0)       # below half
+    assert rig.run_until(healthy(**off), SafetyState.ACTIVE, 2 * HOLD) == HOLD
+
+
+def test_a_non_finite_per_wheel_estimate_faults() -> None:
+    rig = active_rig()
+    d = rig.step(healthy(rider_torque_est_l_nm=0.0, rider_torque_est_r_nm=math.inf))
+    assert d.state == SafetyState.FAULT and d.reason == "input invalid: rider_torque_est_r_nm = inf is not finite"
 
 
 def test_rim_disagreement_only_derates_in_sensorless_mode() -> None:

@@ -68,7 +68,9 @@ def play(script: list[tuple[str, int]]) -> tuple[Rig, list]:
 
 def check_invariants(prev: SafetyDecision, d: SafetyDecision, x) -> None:
     assert 0.0 <= d.assist_scale <= 1.0
-    assert d.motor_mode == (MotorMode.CLEAR_FAULT if d.requests_clear_fault else MODE_OF_STATE[d.state])
+    # SAFE_STOP ramps the assist out through the torque path, then damps
+    mode = MotorMode.TORQUE if d.state == SafetyState.SAFE_STOP and d.assist_scale > 0.0 else MODE_OF_STATE[d.state]
+    assert d.motor_mode == (MotorMode.CLEAR_FAULT if d.requests_clear_fault else mode)
     if d.state in (SafetyState.STANDBY, SafetyState.FAULT, SafetyState.ESTOP):
         assert d.assist_scale == 0.0
     if d.state == SafetyState.SAFE_STOP and prev.state == SafetyState.SAFE_STOP:

@@ -10,7 +10,7 @@ import pytest
 from hfmcd.errors import ParameterError
 from hfmcd.sim.plant import PitchContact, PlantParameters
 from hfmcd.sim.rider import HandsOff, PushStrokes
-from hfmcd.sim.scenarios import SCENARIOS, Course, Scenario, Segment, level_course, scenario
+from hfmcd.sim.scenarios import ARM_S, SCENARIOS, Course, Scenario, Segment, level_course, scenario
 from hfmcd.sim.sensors import SensorParameters
 from hfmcd.sim.simulation import ChairSimulation
 
@@ -60,6 +60,19 @@ def test_unknown_scenario_names_the_choices():
     assert scenario("level") is SCENARIOS["level"]
 
 
+def test_every_scenario_but_standstill_and_level_begins_at_rest_hands_off_for_arming(traces):
+    # The daemon arms only at standstill with neutral rims for safety.startup_s, then
+    # soft-starts: every scenario gives a rider the time to arm the assist on level ground.
+    for name, sc in SCENARIOS.items():
+        tr = traces[name]
+        assert sc.initial_speed_m_s == 0.0, name
+        quiet_s = 1.0 if name in ("level", "tour") else ARM_S   # these two arm at 1.0 s and push
+        early = [t for t in tr.truths if t.t_s < quiet_s]
+        assert early and all(t.speed_m_s == 0.0 and t.along_slope_rad == 0.0 and t.cross_slope_rad == 0.0
+                             and t.rider_torque_l_nm == 0.0 and t.rider_torque_r_nm == 0.0
+                             for t in early), name
+
+
 def test_every_scenario_runs_to_its_end_without_nans(traces):
     for name, tr in traces.items():
         sc = SCENARIOS[name]
@@ -95,15 +108,15 @@ def test_uphill_pitches_the_chair_with_the_slope_and_it_rolls_back(traces):
                and t.contact == PitchContact.CASTERS]
     assert on_ramp and all(t.pitch_rad == pytest.approx(0.05, abs=1e-9) for t in on_ramp)
     assert all(t.d_theta_nm < 0 for t in on_ramp)           # gravity: rolls back
-    after = [t for t in tr.truths if t.t_s > 24.0]
-    assert min(t.speed_m_s for t in after) < -0.5          # let go: rolls back
+    after = [t for t in tr.truths if t.t_s > 25.5]
+    assert min(t.speed_m_s for t in after) < -0.5          # let go at 23.5 s: rolls back
 
 
 def test_downhill_accelerates_over_the_crest(traces):
     tr = traces["downhill"]
     assert min(tr.of("along_slope_rad")) == pytest.approx(-0.05)
-    assert max(tr.of("speed_m_s")) > 1.2 > SCENARIOS["downhill"].initial_speed_m_s
-    brakes = [t for t in tr.truths if t.t_s > 5.0 and t.rider_torque_l_nm < -1.0]
+    assert max(tr.of("speed_m_s")) > 1.2 > max(t.speed_m_s for t in tr.truths if t.along_slope_rad == 0.0)
+    brakes = [t for t in tr.truths if t.t_s > 8.0 and t.rider_torque_l_nm < -1.0]
     assert brakes                                          # braking grips act backward
 
 
