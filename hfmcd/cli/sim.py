@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import sys
+import time
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,7 +26,7 @@ from hfmcd.cli.main import EXIT_FAILURE, EXIT_OK
 from hfmcd.errors import ParameterError
 from hfmcd.protocol import Codec, DaemonStatus, Sync, TorqueCommand
 from hfmcd.protocol.samples import MotorHealth, Side
-from hfmcd.sim.nodes import NODE_NAMES, NodeRunner, SimulatedChairNodes
+from hfmcd.sim.nodes import NO_FAULTS, NODE_NAMES, NodeRunner, SimulatedChairNodes
 from hfmcd.sim.sources import ConstantSource, PhysicalSource, TraceSource
 from hfmcd.types import AssistMode, MotorMode, MotorState, RxStatus, SafetyState
 
@@ -52,6 +54,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--hold", type=float, default=0.0, metavar="S",
                    help="--scenario: answer the first S seconds of SYNCs from the chair at rest, "
                         "then start the scenario (time for a daemon to arm)")
+    p.add_argument("--fault-file", metavar="PATH",
+                   help="--scenario: a file of NODE:KIND lines (the --fault syntax, # comments), looked at "
+                        "every 0.1 s and re-read when it changes: its faults are injected on top of --fault, "
+                        "and a line removed ends that fault (a node dropping out and coming back)")
     p.add_argument("--rate", type=float, default=None,
                    help="demo: SYNC rate (default 100 Hz); --scenario: the daemon's loop rate, one plant "
                         "period per SYNC (default 500 Hz)")
@@ -59,6 +65,8 @@ def register(subparsers: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.fault_file and not args.scenario:
+        raise ParameterError("--fault-file", args.fault_file, "needs --scenario")
     if args.scenario:
         return run_scenario(args)
     source = make_source(args.source, args.trace)
@@ -91,13 +99,20 @@ def make_source(kind: str, trace: str | None) -> PhysicalSource:
     return ConstantSource()
 
 
-def apply_faults(nodes: SimulatedChairNodes, specs: Sequence[str], bitrate: int) -> None:
-    """Apply ``NODE:KIND`` fault specifications (``--fault``)."""
+def check_faults(nodes: SimulatedChairNodes, specs: Sequence[str]) -> None:
+    """Raise ParameterError for the first spec that is not ``NODE:KIND``."""
     for spec in specs:
         name, _, kind = spec.partition(":")
         if name not in nodes.nodes or kind not in FAULT_KINDS:
             raise ParameterError("--fault", spec, f"must be NODE:KIND with NODE in {', '.join(nodes.nodes)} "
                                  f"and KIND in {', '.join(FAULT_KINDS)}")
+
+
+def apply_faults(nodes: SimulatedChairNodes, specs: Sequence[str], bitrate: int) -> None:
+    """Apply ``NODE:KIND`` fault specifications (``--fault``)."""
+    check_faults(nodes, specs)
+    for spec in specs:
+        name, _, kind = spec.partition(":")
         node = nodes[name]
         if kind == "babble":
             node.inject(babble_rate_hz=line_rate_hz(bitrate, 8))
@@ -107,6 +122,78 @@ def apply_faults(nodes: SimulatedChairNodes, specs: Sequence[str], bitrate: int)
             node.inject(wrong_dlc=8 if name == "IMU" else 2)
         else:
             node.inject(**{kind: True})
+
+
+class FaultFile:
+    """``--fault-file``: the faults listed in a file (``NODE:KIND`` lines, ``#`` comments),
+    applied on top of the fixed ``--fault`` ones whenever the file changes.
+
+    :meth:`check` is cheap to call often: it looks at the file (one ``stat``) at most every
+    ``every_s`` of ``clock()``, and reads it only when its modification time or size
+    changed. A missing or empty file means no extra fault. A file with a bad line is
+    refused as a whole (counted in ``errors``, said on ``log``) and the faults in force stay:
+    a typo must not end a fault the test or the operator is relying on. Write the file
+    atomically (a new file renamed over it) so that a half-written one is never read.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], nodes: SimulatedChairNodes, base: Sequence[str],
+                 bitrate: int, *, clock: Any = time.monotonic, every_s: float = 0.1,
+                 log: TextIO | None = None) -> None:
+        self.path = os.fspath(path)
+        self.nodes = nodes
+        self.base = list(base)
+        self.bitrate = bitrate
+        self.clock = clock
+        self.every_s = every_s
+        self.log = log
+        self.specs: list[str] = []      # the file's faults in force
+        self.changes = 0                # settings applied (a node dropping out and back: 2)
+        self.errors = 0                 # files refused
+        self._next = -float("inf")
+        self._seen: tuple[int, int] | None = None
+
+    def check(self) -> bool:
+        """Look at the file if it is time; apply a changed one. True when faults changed."""
+        now = self.clock()
+        if now < self._next:
+            return False
+        self._next = now + self.every_s
+        try:
+            st = os.stat(self.path)
+            seen: tuple[int, int] | None = (st.st_mtime_ns, st.st_size)
+        except FileNotFoundError:
+            seen = None
+        if seen == self._seen:
+            return False
+        self._seen = seen
+        try:
+            text = "" if seen is None else open(self.path, encoding="utf-8").read()
+        except OSError as exc:
+            return self._refuse(f"cannot read it: {exc}")
+        specs = [line.split("#", 1)[0].strip() for line in text.splitlines()]
+        specs = [s for s in specs if s]
+        if specs == self.specs:
+            return False
+        try:
+            check_faults(self.nodes, specs)
+        except ParameterError as exc:
+            return self._refuse(str(exc))
+        for node in self.nodes.nodes.values():
+            node.faults = NO_FAULTS
+        apply_faults(self.nodes, [*self.base, *specs], self.bitrate)
+        self.specs = specs
+        self.changes += 1
+        self._say(f"faults from {self.path}: {', '.join(specs) or 'none'}")
+        return True
+
+    def _refuse(self, why: str) -> bool:
+        self.errors += 1
+        self._say(f"{self.path} refused ({why}); faults in force: {', '.join(self.specs) or 'none'}")
+        return False
+
+    def _say(self, text: str) -> None:
+        if self.log is not None:
+            print(f"hfmcd sim: {text}", file=self.log, flush=True)
 
 
 # ---------------------------------------------------------------------- demo
@@ -217,7 +304,6 @@ def run_scenario(args: argparse.Namespace) -> int:
     """The plant behind the nodes, in real time on a bus, as its own process: each SYNC the
     daemon sends moves the chair one period (1/--rate) on."""
     import signal
-    import time
 
     from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
     from hfmcd.runtime.simworld import SimulatedChair
@@ -231,6 +317,8 @@ def run_scenario(args: argparse.Namespace) -> int:
     chair = SimulatedChair(scen, config, clock_ns=time.monotonic_ns, dt=1.0 / rate, seed=args.seed,
                            watchdog_s=args.watchdog, hold_syncs=round(args.hold * rate))
     apply_faults(chair.nodes, args.fault, config.bitrate)
+    faults = None if args.fault_file is None else FaultFile(args.fault_file, chair.nodes, args.fault,
+                                                            config.bitrate, log=sys.stderr)
     # The nodes stand in for microcontrollers, which do not pause: no garbage collection
     # of the start-up's objects in the middle of a run (measured in the vcan VM: the
     # daemon lost a motor node's status for 100 ms at 50 Hz without this).
@@ -241,7 +329,7 @@ def run_scenario(args: argparse.Namespace) -> int:
           f"on {config.interface}:{config.channel}", file=sys.stderr)
     wall0, cpu0 = time.monotonic(), time.process_time()
     try:
-        chair.serve(args.duration, lambda: bool(stopped))
+        chair.serve(args.duration, lambda: bool(stopped), between=None if faults is None else faults.check)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)

@@ -114,7 +114,7 @@ class SimulatedChair:
         self.step()
 
     def serve(self, duration_s: float | None, should_stop: Callable[[], bool],
-              poll_period_s: float = 0.005) -> None:
+              poll_period_s: float = 0.005, between: Callable[[], None] | None = None) -> None:
         """Real time (``hfmcd sim``): react to the bus until the scenario ends, ``duration_s``
         passes or ``should_stop()``.
 
@@ -123,11 +123,14 @@ class SimulatedChair:
         command watchdog) are looked at least that often. A longer wait costs no answer
         latency and spares the CPU the daemon needs on a small machine: idle, the chair
         took 6.9 % of a CPU at a 1 ms poll and 2.2 % at 5 ms on this host, and Python in
-        the emulated vcan VM runs about ten times slower.
+        the emulated vcan VM runs about ten times slower. ``between()``, if given, runs after
+        every round (``hfmcd sim --fault-file`` looks at its file there).
         """
         end = None if duration_s is None else self.clock_ns() + round(duration_s * 1e9)
         while not should_stop() and not self.done and (end is None or self.clock_ns() < end):
             self.step(timeout_s=poll_period_s)
+            if between is not None:
+                between()
 
     @property
     def done(self) -> bool:

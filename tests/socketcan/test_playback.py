@@ -15,10 +15,12 @@ node valid). Generous bounds on the waits only bound a failing test.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -38,13 +40,26 @@ from hfmcd.types import AssistMode
 
 pytestmark = pytest.mark.socketcan
 
+# 50 Hz with the VM's timing margins of test_two_processes.py (a late wake-up counts only
+# after a whole period; a node stale after 4 periods); the daemon SCHED_FIFO on CPU 0, the
+# playback (this process) SCHED_FIFO on CPU 1 while it plays, as the nodes' own processors
+# would never wait for anyone. Measured in the VM without them: 129 of 651 periods had every
+# node valid.
 CONFIG = """\
 loop:
   rate_hz: 50
+  overrun_fraction: 1.0
 observer:
   dob_cutoff_rad_s: 20
 onehand:
   derivative_time_constant_s: 0.04
+safety:
+  stale_periods: 4
+  overrun_stop_count: 25
+  overrun_fault_count: 100
+realtime:
+  sched_fifo_priority: 50
+  cpu: 0
 """
 PLAY_S = 10.0            # the recorded chair: still until 2.5 s (the daemon arms), then strokes
 DAEMON_S = 13.0          # the daemon's run, from its first period: the playback and a margin
@@ -71,6 +86,25 @@ def _chair_log(tmp: Path) -> Path:
                                               data=bytes.fromhex(d["data"]), is_extended_id=False,
                                               channel=VCAN))
     return log
+
+
+@contextlib.contextmanager
+def _realtime_here(priority: int = 40, cpu: int = 1) -> Iterator[None]:
+    """This process SCHED_FIFO on ``cpu`` while the block runs, where it is allowed (root in
+    the VM); elsewhere it runs as it is."""
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        old_cpus = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {cpu} & os.sched_getaffinity(0) or old_cpus)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, old_policy, old_param)
+        os.sched_setaffinity(0, old_cpus)
 
 
 def _wait_for_sync(bus: can.BusABC, sync_id: int, daemon: subprocess.Popen) -> None:
@@ -100,12 +134,14 @@ def test_playback_into_a_daemon_on_vcan_replays_to_the_same_safety_decisions(tmp
          "--mode", "conventional", "--socket", str(tmp_path / "control.sock")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        _wait_for_sync(listen, sync_id, daemon)
         stats = PlayStats()
         frames = LogFrames(log, stats=stats)
         try:
-            play_synced(frames.periods(), listen, bus_sender(listen), stats, sync_id=sync_id,
-                        codec=frames.codec, first_sync_s=START_DEADLINE_S, sync_gap_s=5.0)
+            periods = list(frames.periods())        # parsed before the daemon's first SYNC
+            _wait_for_sync(listen, sync_id, daemon)
+            with _realtime_here():
+                play_synced(periods, listen, bus_sender(listen), stats, sync_id=sync_id,
+                            codec=frames.codec, first_sync_s=START_DEADLINE_S, sync_gap_s=5.0)
         finally:
             listen.shutdown()
             frames.close()
