@@ -13,6 +13,7 @@ error reply, with its ``code``).
 
 from __future__ import annotations
 
+import errno
 import itertools
 import os
 import socket
@@ -90,6 +91,15 @@ class ControlClient:
             sock.close()
             raise DaemonTimeout(f"hfmcd did not accept a connection on {self.path} within "
                                 f"{self.timeout_s:g} s (the daemon may be stalled)") from None
+        except OSError as exc:
+            sock.close()
+            if exc.errno != errno.ENXIO:
+                raise
+            # a socket file with no live socket behind it (left by a daemon in another mount
+            # namespace or VM, or on a filesystem that cannot carry sockets)
+            raise DaemonNotRunning(f"hfmcd is not running: {self.path} is a stale socket file "
+                                   f"({exc.strerror}); start it with 'systemctl start hfmcd' "
+                                   f"or give the socket with --socket or ${SOCKET_ENV}") from None
         self._sock = sock
 
     def close(self) -> None:

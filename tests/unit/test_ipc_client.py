@@ -3,7 +3,9 @@ request is sent (one thread, no waiting), so every odd reply can be staged."""
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import socket
 
 import pytest
@@ -111,6 +113,26 @@ def test_no_reply_in_time_closes_the_connection(staged):
     with pytest.raises(DaemonTimeout, match="no reply from hfmcd to status within 0.05 s"):
         client.request("status")
     assert client._sock is None  # a late reply must not be taken for the next request's
+
+
+def test_a_stale_socket_file_is_not_running(tmp_path, monkeypatch):
+    # ENXIO is what connect(2) gives for a socket file with no live socket behind it (seen
+    # on a path a daemon in the vcan VM left behind); it must read as "not running", not
+    # escape as a bare OSError
+    def enxio(self, address):
+        raise OSError(errno.ENXIO, os.strerror(errno.ENXIO))
+    monkeypatch.setattr(socket.socket, "connect", enxio)
+    with pytest.raises(DaemonNotRunning, match="stale socket file .*No such device or address"):
+        ControlClient(str(tmp_path / "stale.sock")).request("status")
+
+
+def test_other_connect_errors_are_not_hidden(tmp_path, monkeypatch):
+    def eio(self, address):
+        raise OSError(errno.EIO, os.strerror(errno.EIO))
+    monkeypatch.setattr(socket.socket, "connect", eio)
+    with pytest.raises(OSError) as info:
+        ControlClient(str(tmp_path / "x.sock")).request("status")
+    assert info.value.errno == errno.EIO and not isinstance(info.value, DaemonNotRunning)
 
 
 def test_missing_socket_is_not_running(tmp_path):
