@@ -146,7 +146,8 @@ def main() -> int:
             print(f"   {'read ahead by a 2nd process' if prefetch else 'read in the same process':<28} "
                   f"{res.ticks} ticks = {res.ticks * res.period_s:.1f} s at {1 / res.period_s:g} Hz in "
                   f"{res.elapsed_s:.2f} s: {x:5.1f}x real time (goal {GOAL:g}x: {'met' if x >= GOAL else 'NOT met'}); "
-                  f"CPU {cpu[prefetch]:.2f} s")
+                  f"CPU {cpu[prefetch]:.2f} s ({res.ticks * res.period_s / cpu[prefetch]:.1f}x by CPU time, which "
+                  "other work on the machine inflates less)")
         print(f"   prefetch / same process: {best[False].elapsed_s / best[True].elapsed_s:.2f}x the speed, "
               f"{cpu[True] / cpu[False]:.2f}x the CPU time (the machine's other load decides which wins)")
         best_run = max(best.values(), key=lambda r: r.real_time_factor)

@@ -1,7 +1,9 @@
 """Which CAN bus to open and how: :class:`BusConfig` (validated, from a config mapping).
 
-Any python-can interface can be named (``can.interfaces.VALID_INTERFACES``); ``socketcan``
-is the default (the chair's Linux computer), ``virtual`` serves tests and simulation.
+Any python-can interface can be named (``can.interfaces.VALID_INTERFACES``), and
+``hfmcd_inproc`` (:mod:`hfmcd.bus.inproc`: in one process, without python-can's per-frame
+deep copy); ``socketcan`` is the default (the chair's Linux computer), ``virtual`` and
+``hfmcd_inproc`` serve tests and simulation.
 Interface-specific arguments (a PCAN device, a virtual ``rx_queue_size`` ...) go in
 ``options`` and are passed to ``can.Bus`` unchanged.
 """
@@ -15,6 +17,7 @@ from typing import Any
 
 import can
 
+from hfmcd.bus import inproc
 from hfmcd.bus.errorframes import CAN_ERR_MASK, DEFAULT_ERROR_MASK
 from hfmcd.errors import ConfigError, ParameterError
 
@@ -29,12 +32,17 @@ BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 
 MAX_TX_TIMEOUT_S = 0.01   # the loop must never wait long on a full transmit queue
 
+# python-can's interfaces and this project's own (registered with python-can's BACKENDS)
+inproc.register()
+INTERFACES = frozenset(can.interfaces.VALID_INTERFACES) | {inproc.INTERFACE}
+
 
 @dataclass(frozen=True)
 class BusConfig:
     """How to open the CAN bus.
 
-    interface            python-can interface name (``socketcan``, ``virtual``, ``pcan`` ...)
+    interface            python-can interface name (``socketcan``, ``virtual``, ``pcan`` ...,
+                         ``hfmcd_inproc``)
     channel              e.g. ``can0``, ``vcan0``, or any name for ``virtual``
     bitrate              bit/s; one of :data:`BITRATES`. For socketcan the kernel's setting
                          (``ip link set can0 type can bitrate 1000000``) is what counts; this
@@ -58,9 +66,9 @@ class BusConfig:
     options: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.interface not in can.interfaces.VALID_INTERFACES:
+        if self.interface not in INTERFACES:
             raise ParameterError("bus.interface", self.interface,
-                                 f"must be one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+                                 f"must be one of {', '.join(sorted(INTERFACES))}")
         if not isinstance(self.channel, str) or not self.channel:
             raise ParameterError("bus.channel", self.channel, "must be a non-empty string")
         if self.bitrate not in BITRATES or isinstance(self.bitrate, bool):

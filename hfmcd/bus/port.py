@@ -36,6 +36,8 @@ from typing import Any, NamedTuple, Protocol
 import can
 
 from hfmcd.bus.config import BusConfig
+from hfmcd.bus.inproc import INTERFACE as INPROC_INTERFACE
+from hfmcd.bus.inproc import InProcessBus
 from hfmcd.bus.errorframes import (
     CAN_ERR_DLC, BusStateEvent, BusStateTracker, decode_error_frame, error_frame_for,
 )
@@ -316,8 +318,13 @@ def open_bus(config: BusConfig, *, codec: Any = None, node: str | None = "HFMCD"
     if config.kernel_filtering and accept:
         kwargs["can_filters"] = _kernel_filters(accept)
     try:
-        bus = can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate,
-                      receive_own_messages=config.receive_own_messages, **kwargs)
+        if config.interface == INPROC_INTERFACE:
+            # built here: python-can's can.Bus knows it only with the entry point installed
+            bus: can.BusABC = InProcessBus(channel=config.channel,
+                                           receive_own_messages=config.receive_own_messages, **kwargs)
+        else:
+            bus = can.Bus(interface=config.interface, channel=config.channel, bitrate=config.bitrate,
+                          receive_own_messages=config.receive_own_messages, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise BusError(f"cannot open {config.interface} channel {config.channel!r}: {exc}") from exc
     if config.interface == "socketcan":

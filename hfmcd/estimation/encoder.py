@@ -45,10 +45,12 @@ class EncoderUnwrapper:
         A raw count outside the range raises ParameterError (the codec rejects such a
         frame before it gets here, so this is a caller's bug, not a bus fault).
         """
-        if not (isinstance(raw_count, numbers.Integral) and not isinstance(raw_count, bool)
-                and 0 <= raw_count < self.modulus):
-            raise ParameterError("raw_count", raw_count, f"must be an int in [0, {self.modulus})")
-        raw_count = int(raw_count)
+        if not (type(raw_count) is int and 0 <= raw_count < self.modulus):
+            # the general check only off the hot path (an ABC isinstance costs ~1 µs)
+            if not (isinstance(raw_count, numbers.Integral) and not isinstance(raw_count, bool)
+                    and 0 <= raw_count < self.modulus):
+                raise ParameterError("raw_count", raw_count, f"must be an int in [0, {self.modulus})")
+            raw_count = int(raw_count)
         if not state.initialised:
             return EncoderUnwrapperState(True, raw_count, raw_count), raw_count
         delta = (raw_count - state.last_raw + self._half) % self.modulus - self._half

@@ -183,9 +183,7 @@ class InstantaneousSpeedObserver:
             y = (count + 1) * q
         else:
             y = None
-        s = self.advance(state, torque_nm, y)
-        if count != last:
-            s = s._replace(last_count=count)
+        s = self._advance(state, torque_nm, y, count)   # the new count kept in the same state
         return s, s.omega
 
     def advance(self, state: SpeedObserverState, torque_nm: float,
@@ -195,6 +193,10 @@ class InstantaneousSpeedObserver:
         theta_meas_rad: the measured angle y[n] (update: ε_y = y − C_d x⁻, latched), or None
         (feed back the predicted error (B.6), or nothing if latched_error is False).
         """
+        return self._advance(state, torque_nm, theta_meas_rad, state.last_count)
+
+    def _advance(self, state: SpeedObserverState, torque_nm: float,
+                 theta_meas_rad: float | None, last_count: int) -> SpeedObserverState:
         a00, a02, a10, a12, b0, b1 = self._a
         l0, l1, l2 = self._l
         rejected = state.rejected
@@ -217,4 +219,4 @@ class InstantaneousSpeedObserver:
             eps = 0.0                                           # (B.3): no feedback
             zw = zt = zd = 0.0
         return SpeedObserverState(w_p + l0 * eps, th_p + l1 * eps, d + l2 * eps,
-                                  zw, zt, zd, state.last_count, state.initialised, rejected)
+                                  zw, zt, zd, last_count, state.initialised, rejected)

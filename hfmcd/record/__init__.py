@@ -4,7 +4,9 @@
 * :data:`CHANNELS`, the channels and their JSON schemas;
 * :func:`open_record`, a reader that survives files cut off anywhere;
 * :func:`tick_input_to_dict` / :func:`tick_input_from_dict`, the exact `/tick` codec;
-* :func:`standard_metadata`, the ``hfmcd``, ``dbc`` and ``params`` metadata records.
+* :func:`standard_metadata`, the ``hfmcd``, ``dbc``, ``params`` and ``core`` metadata
+  records (the built core's fingerprint: :mod:`hfmcd.record.fingerprint`, imported on use
+  so that the writer process does not load numpy).
 
 The python-can plugin for ``.mcap`` (``can.Logger``, ``can.LogReader``, ``can_logger``,
 ``can_player``) is in :mod:`hfmcd.record.canio`. See docs/record.md.

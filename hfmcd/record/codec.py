@@ -151,6 +151,48 @@ def _identity(value: Any) -> Any:
     return value
 
 
+def _value_code(hint: Any, src: str, names: dict[str, Any]) -> str:
+    """Expression decoding the JSON value `src` of a field of type `hint`, exactly as
+    :func:`_decoder` does; a value of another shape raises (then the generic walk runs)."""
+    if hint is float:
+        names["_nf"] = float_from_json
+        return f"({src} if type({src}) is not str else _nf({src}))"
+    if hint in (int, bool, str):
+        return src
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            if args[0] in (int, bool, str):
+                return f"tuple({src})"
+        elif all(a in (int, bool, str, float) or (isinstance(a, type) and issubclass(a, enum.Enum)) for a in args):
+            items = ", ".join(_value_code(a, f"{src}[{i}]", names) for i, a in enumerate(args))
+            names["_bad_length"] = _bad_length
+            return f"(({items},) if len({src}) == {len(args)} else _bad_length())"
+    key = f"_d{len(names)}"
+    names[key] = _decoder(hint)     # enums, nested dataclasses, other tuples: as the walk does
+    return f"{key}({src})"
+
+
+def _bad_length() -> Any:
+    raise ValueError("wrong number of items")
+
+
+def _fast_decoder(cls: type, field_names: tuple[str, ...], hints: dict[str, Any],
+                  decoders: dict[str, Callable[[Any], Any]]) -> Callable[[Mapping[str, Any]], Any]:
+    """``from_dict`` generated for an object with exactly the fields of `cls` (as
+    dataclasses generates ``__init__``). Raises on anything else (a missing or unknown
+    key, a value of the wrong shape): the caller then runs the generic walk."""
+    names: dict[str, Any] = {"_cls": cls}
+    lines = [f"def _from(d):", f"    if len(d) != {len(field_names)}: raise KeyError"]
+    for i, n in enumerate(field_names):
+        lines.append(f"    v = d[{n!r}]")
+        lines.append(f"    a{i} = {_value_code(hints[n], 'v', names)}")
+    args = ", ".join(f"{n}=a{i}" for i, n in enumerate(field_names))
+    lines.append(f"    return _cls({args})")
+    exec("\n".join(lines), names)  # noqa: S102 - generated from the dataclass's own fields
+    return names["_from"]  # type: ignore[no-any-return]
+
+
 def _tuple_expr(hint: Any, expr: str) -> str:
     """Python expression giving the plain-value form of `expr`, a value of type `hint`."""
     if isinstance(hint, type) and issubclass(hint, enum.IntEnum):
@@ -225,6 +267,10 @@ class DataclassCodec:
             for i, n in enumerate(self.names)
             if isinstance(self._hints[n], type) and dataclasses.is_dataclass(self._hints[n])
         }
+        # from_dict is on replay's hot path (one `/tick` a period): a generated function
+        # for the usual object (every field present, values of the right shapes); anything
+        # else falls back to the generic walk, which names what is wrong
+        self._fast_from_dict = _fast_decoder(cls, self.names, self._hints, self._decoders)
 
     def to_dict(self, obj: Any) -> dict[str, Any]:
         """The JSON object of `obj`: field name -> plain JSON value."""
@@ -235,6 +281,12 @@ class DataclassCodec:
 
         A missing key takes the field's default (records written before a field was added).
         """
+        try:
+            return self._fast_from_dict(data)
+        except Exception:    # not the usual shape: the generic walk decides (and explains)
+            return self._from_dict(data)
+
+    def _from_dict(self, data: Mapping[str, Any]) -> Any:
         unknown = set(data) - set(self.names)
         if unknown:
             raise ValueError(f"{self.cls.__name__}: unknown field(s) {sorted(unknown)}")

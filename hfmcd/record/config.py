@@ -37,6 +37,11 @@ class RecorderConfig:
         never, leaving it to the kernel's writeback (about 30 s).
     retry_interval_s: after a write error (full disk, unwritable directory, EIO), the writer
         drops records (counting them) and tries a new file after this long.
+    wait_when_full_s: how long the loop may wait for room when the pipe is full before
+        dropping (0, the default: never wait, logging must not cost control). Only for a
+        loop on a simulated clock (``hfmcd run --sim``), which has no deadline to miss:
+        there a writer slowed by other work on the machine would otherwise cost the record
+        whole periods and replay could no longer check it.
     writer_cpus: CPUs the writer process may run on (sched_setaffinity), or None to
         inherit. Measured (bench/record.py): the writer's bursts on the loop's CPU delay
         the loop's wake-ups even though it runs as SCHED_IDLE, unless the loop is
@@ -54,6 +59,7 @@ class RecorderConfig:
     sync_interval_s: float | None = 1.0
     retry_interval_s: float = 5.0
     writer_cpus: tuple[int, ...] | None = None
+    wait_when_full_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not os.fspath(self.directory):
@@ -68,6 +74,9 @@ class RecorderConfig:
         _positive("retry_interval_s", self.retry_interval_s)
         if self.sync_interval_s is not None:
             _positive("sync_interval_s", self.sync_interval_s)
+        w = self.wait_when_full_s
+        if not (isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0.0 <= w <= 60.0):
+            raise ParameterError("wait_when_full_s", w, "must be a number of seconds in [0, 60]")
         if self.writer_cpus is not None:
             cpus = self.writer_cpus
             if not isinstance(cpus, tuple) or not cpus or not all(type(c) is int and c >= 0 for c in cpus):

@@ -7,6 +7,9 @@ MCAP metadata is a list of named string -> string maps. Every file of a record c
   text), so a record can always be decoded with the DBC that produced it;
 * ``params``: ``json``, the parameter set in force when the file was opened, as JSON with
   sorted keys (changes during the file are on `/params`);
+* ``core`` (when the writer is given the built core): its fingerprint
+  (:mod:`hfmcd.record.fingerprint`: a hash of its coefficients, of the core's code, the
+  numerical libraries and the CPU), so that a replay elsewhere can say why it is not exact;
 * ``record``: written by the writer process for each file: ``clock`` (CLOCK_MONOTONIC:
   message times are monotonic ns), ``wall_minus_monotonic_ns`` (add it to a log time for
   UTC ns since the epoch), ``file_index``, ``opened_utc``.
@@ -45,10 +48,12 @@ def standard_metadata(
     dbc_text: str | None = None,
     dbc_name: str = "",
     params: Mapping[str, Any] | None = None,
+    core: object | None = None,
 ) -> dict[str, dict[str, str]]:
-    """The ``hfmcd``, ``dbc`` and ``params`` metadata of a record.
+    """The ``hfmcd``, ``dbc``, ``params`` and ``core`` metadata of a record.
 
-    `params` must be JSON-serialisable (a nested mapping of plain values).
+    `params` must be JSON-serialisable (a nested mapping of plain values); `core` is the
+    built core (``hfmcd.core.build_core(...)``) the run steps, fingerprinted.
     """
     meta: dict[str, dict[str, str]] = {
         "hfmcd": {"version": __version__, "python": platform.python_version(), "mcap": _mcap_version()},
@@ -57,6 +62,10 @@ def standard_metadata(
         meta["dbc"] = {"name": dbc_name, "text": dbc_text, "sha256": dbc_sha256(dbc_text)}
     if params is not None:
         meta["params"] = {"json": json.dumps(params, sort_keys=True, allow_nan=False)}
+    if core is not None:
+        from hfmcd.record.fingerprint import core_fingerprint
+
+        meta["core"] = core_fingerprint(core)
     return meta
 
 

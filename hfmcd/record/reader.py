@@ -34,7 +34,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Message, Metadata
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import get_chunk_data_stream
 
 from hfmcd.errors import RecordError
 
@@ -43,6 +43,9 @@ _RECORD_HEADER = struct.Struct("<BQ")
 MAX_RECORD_BYTES = 1 << 30       # a longer record is corruption, not data
 MAX_CHUNK_UNCOMPRESSED = 1 << 30
 _KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
+_MESSAGE_HEADER = struct.Struct("<HIQQ")    # channel_id, sequence, log_time, publish_time
+_MESSAGE = int(Opcode.MESSAGE)
+_CHANNEL = int(Opcode.CHANNEL)
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,15 @@ def _op_name(opcode: int) -> str:
 
 def _stream(body: bytes) -> ReadDataStream:
     return ReadDataStream(io.BytesIO(body))
+
+
+def _chunk_data(body: bytes) -> bytes:
+    """A chunk record's records, decompressed and CRC-checked by mcap's own code."""
+    chunk = Chunk.read(_stream(body))
+    if chunk.uncompressed_size > MAX_CHUNK_UNCOMPRESSED:
+        raise ValueError(f"claims {chunk.uncompressed_size} bytes uncompressed")
+    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    return stream.read(length) if length else b""
 
 
 @dataclass
@@ -171,9 +183,15 @@ class RecordReader:
             yield RecordMessage(topic, t_ns, decoded)
 
     def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
-        """``(topic, t_ns, JSON bytes)`` of every message in file order."""
+        """``(topic, t_ns, JSON bytes)`` of every message in file order.
+
+        Inside a chunk only the messages of `topics` are cut out of the decompressed data
+        (a replay wants 1 record in 5: the CAN frames are skipped unparsed)."""
         wanted = None if topics is None else frozenset(topics)
-        for kind, value in self._records(read_chunks=True):
+        for kind, value in self._records(read_chunks=True, wanted=wanted):
+            if kind == "raw":
+                yield value
+                continue
             if kind != "message":
                 continue
             message: Message = value
@@ -295,8 +313,9 @@ class RecordReader:
                     p.cut(offset, size, "the footer is not followed by the magic")
                 return
 
-    def _records(self, read_chunks: bool) -> Iterator[tuple[str, Any]]:
-        """("message", Message) and ("metadata", (name, data)) in file order."""
+    def _records(self, read_chunks: bool, wanted: frozenset[str] | None = None) -> Iterator[tuple[str, Any]]:
+        """("message", Message), ("raw", (topic, t_ns, data)) from chunks and
+        ("metadata", (name, data)) in file order."""
         p = self._pass = _Pass()
 
         def want(opcode: int) -> bool:
@@ -309,12 +328,8 @@ class RecordReader:
                 continue
             try:
                 if opcode == Opcode.CHUNK:
-                    records = self._chunk_records(body, offset, p)
-                    for record in records:
-                        if isinstance(record, Channel):
-                            self._channels[record.id] = record.topic
-                        elif isinstance(record, Message):
-                            yield "message", record
+                    for m in self._chunk_messages(body, offset, p, wanted):
+                        yield "raw", m
                 elif opcode == Opcode.CHANNEL:
                     channel = Channel.read(_stream(body))
                     self._channels[channel.id] = channel.topic
@@ -333,19 +348,60 @@ class RecordReader:
         if read_chunks:
             self._full = p
 
-    def _chunk_records(self, body: bytes, offset: int, p: _Pass) -> list[Any]:
+    def _chunk_messages(self, body: bytes, offset: int, p: _Pass,
+                        wanted: frozenset[str] | None) -> list[tuple[str, int, bytes]]:
+        """``(topic, t_ns, data)`` of the chunk's messages on `wanted` topics (None: all).
+
+        The chunk is decompressed and its CRC checked whole by mcap's code (a damaged chunk
+        is skipped and noted); then its records are walked by their frames (MCAP spec:
+        opcode u8, length u64; a Message is channel_id u16, sequence u32, log_time u64,
+        publish_time u64, then its data), and only Channel records and the wanted messages
+        are cut out: a replay wants one record in five, the CAN frames stay unparsed.
+        """
         try:
-            chunk = Chunk.read(_stream(body))
-            if chunk.uncompressed_size > MAX_CHUNK_UNCOMPRESSED:
-                raise ValueError(f"claims {chunk.uncompressed_size} bytes uncompressed")
-            records = breakup_chunk(chunk, validate_crc=True)
+            data = _chunk_data(body)
         except Exception as exc:  # CRC mismatch, bad compression, garbage: skip this chunk
-            p.lost_chunks += 1
-            p.lost_bytes += len(body) + _RECORD_HEADER.size
-            p.note(f"damaged chunk at offset {offset} ({type(exc).__name__}: {str(exc)[:80]})")
-            return []
+            return self._lost_chunk(body, offset, p, exc)
+        out: list[tuple[str, int, bytes]] = []
+        channels = self._channels
+        skip: set[int] = set()            # known channels not wanted
+        pos, end = 0, len(data)
+        head, msg_head = _RECORD_HEADER.unpack_from, _MESSAGE_HEADER.unpack_from
+        append = out.append
+        try:
+            while pos < end:
+                opcode, length = head(data, pos)
+                start = pos + _RECORD_HEADER.size
+                pos = start + length
+                if pos > end:
+                    raise ValueError(f"a record runs {pos - end} bytes past the chunk's end")
+                if opcode == _MESSAGE:
+                    channel_id, _seq, log_time, _pub = msg_head(data, start)
+                    if channel_id in skip:
+                        continue
+                    topic = channels.get(channel_id)
+                    if topic is None:
+                        p.note(f"message on unknown channel id {channel_id}")
+                        continue
+                    if wanted is not None and topic not in wanted:
+                        skip.add(channel_id)
+                        continue
+                    append((topic, log_time, data[start + _MESSAGE_HEADER.size:pos]))
+                elif opcode == _CHANNEL:
+                    channel = Channel.read(_stream(data[start:pos]))
+                    channels[channel.id] = channel.topic
+                    skip.discard(channel.id)
+        except Exception as exc:  # a frame that does not parse inside an intact chunk
+            return self._lost_chunk(body, offset, p, exc)
         p.chunks += 1
-        return records
+        return out
+
+    @staticmethod
+    def _lost_chunk(body: bytes, offset: int, p: _Pass, exc: Exception) -> list[Any]:
+        p.lost_chunks += 1
+        p.lost_bytes += len(body) + _RECORD_HEADER.size
+        p.note(f"damaged chunk at offset {offset} ({type(exc).__name__}: {str(exc)[:80]})")
+        return []
 
     # ---------------------------------------------------------------- summary
 

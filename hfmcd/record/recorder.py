@@ -29,6 +29,7 @@ import collections
 import fcntl
 import os
 import pickle
+import select
 import subprocess
 import sys
 import time
@@ -111,8 +112,11 @@ def _deprioritise(pid: int) -> None:
 class Recorder:
     """Records to MCAP from the loop without ever blocking it. Create with :meth:`start`."""
 
-    def __init__(self, proc: subprocess.Popen[bytes], fd: int, status: StatusBlock, capacity: int) -> None:
+    def __init__(self, proc: subprocess.Popen[bytes], fd: int, status: StatusBlock, capacity: int,
+                 wait_when_full_s: float = 0.0) -> None:
         self._proc = proc
+        self._wait_s = float(wait_when_full_s)
+        self._stalled = False        # a wait ran out: no more waiting until the writer catches up
         self._fd = fd
         self._status = status
         self._capacity = capacity
@@ -167,7 +171,7 @@ class Recorder:
         finally:
             os.close(read_fd)
         _deprioritise(proc.pid)
-        self = cls(proc, write_fd, status, capacity)
+        self = cls(proc, write_fd, status, capacity, config.wait_when_full_s)
         try:
             write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": meta}))
         except OSError as exc:
@@ -296,6 +300,8 @@ class Recorder:
     def _send(self, frame: bytes) -> bool:
         if self._down or self._closed:
             return False
+        if self._wait_s > 0.0 and not self._stalled:
+            return self._send_waiting(frame)
         try:
             if self._pending is not None:
                 n = os.write(self._fd, self._pending)
@@ -311,7 +317,37 @@ class Recorder:
             return False
         if n < len(frame):
             self._pending = memoryview(frame)[n:]
+        else:
+            self._stalled = False    # the writer keeps up again
         return True
+
+    def _send_waiting(self, frame: bytes) -> bool:
+        """:meth:`_send` for a loop on a simulated clock (``wait_when_full_s``): wait for
+        room up to that long (a writer stopped for good still costs only that), then drop."""
+        deadline = time.monotonic() + self._wait_s
+        data = bytes(self._pending) + frame if self._pending is not None else frame
+        view = memoryview(data)
+        while view:
+            try:
+                view = view[os.write(self._fd, view):]
+            except BlockingIOError:
+                pass
+            except OSError as exc:
+                self._lost(f"record writer process is gone: {exc.strerror or exc}")
+                return False
+            if view:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    self._stalled = True
+                    break
+                select.select([], [self._fd], [], min(left, 0.1))
+        rest = len(view)
+        if rest < len(frame):          # all of it, or begun: the rest goes before anything else
+            self._pending = view if rest else None
+            return True
+        # not begun: the frame is dropped; what is left of an earlier frame stays pending
+        self._pending = view[:rest - len(frame)] if rest > len(frame) else None
+        return False
 
     def _drop(self, records: Sequence[tuple[str, int, Any]]) -> None:
         self._dropped += len(records)

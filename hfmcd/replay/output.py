@@ -5,7 +5,8 @@ written directly, without the writer process: a replay has no loop to protect). 
 the recorded `/tick` messages byte for byte and at their times, the replayed `/command`,
 `/state` and `/safety` (written when the loop would have written them), and the `/params`
 changes the replay applied. Metadata: the source's ``hfmcd``, ``dbc``, ``run`` and
-``record`` records, ``params`` = the replay's starting set, and ``replay`` = the source
+``record`` records, ``params`` = the replay's starting set, ``core`` = the fingerprint of
+the core that replayed it (:mod:`hfmcd.record.fingerprint`), and ``replay`` = the source
 file, the overrides and the hfmcd version that replayed it. So the new file replays and
 checks like any record: ``hfmcd replay --check NEW.mcap`` passes.
 """
@@ -35,10 +36,13 @@ class ReplayOutput:
 
     def __init__(self, path: str | os.PathLike[str], *, source_path: str,
                  source_metadata: Mapping[str, Mapping[str, str]], params: ParamSet,
-                 overrides: Mapping[str, Any]) -> None:
+                 overrides: Mapping[str, Any], core: object | None = None) -> None:
         self.path = os.fspath(path)
         meta = {name: dict(source_metadata[name]) for name in _COPIED if name in source_metadata}
-        meta["params"] = standard_metadata(params=params.as_dict())["params"]
+        new = standard_metadata(params=params.as_dict(), core=core)
+        meta["params"] = new["params"]
+        if "core" in new:
+            meta["core"] = new["core"]
         meta["replay"] = {"source": os.path.abspath(source_path), "hfmcd": __version__,
                           "set": json.dumps(dict(overrides), sort_keys=True)}
         try:

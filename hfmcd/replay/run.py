@@ -26,6 +26,7 @@ from typing import Any
 
 from hfmcd.params.mapping import core_config
 from hfmcd.record import channels as ch
+from hfmcd.record.fingerprint import compare_fingerprints, core_fingerprint
 from hfmcd.replay.compare import Mismatch, compare_message
 from hfmcd.replay.engine import Replayer, apply_overrides, encode
 from hfmcd.replay.output import ReplayOutput
@@ -58,6 +59,8 @@ class ReplayResult:
     applied: list[ParamChange] = field(default_factory=list)
     ignored: list[ParamChange] = field(default_factory=list)
     truncated: bool = False
+    fingerprint: str | None = None       # why bit-exactness is not expected (core fingerprints differ)
+    fingerprint_matches: bool | None = None   # None: the record has none, or overrides change the core
     out_path: str | None = None
     recorded: RunStats | None = None
     replayed: RunStats | None = None
@@ -136,12 +139,13 @@ def run_replay(path: str | os.PathLike[str], *, overrides: Mapping[str, Any] | N
         if sets and core_config(params) == core_config(src.params):
             res.notes.append(f"{', '.join(sets)}: not used by the core (or unchanged), so the replay "
                              "is the record's")
+        _fingerprint(res, src.metadata.get("core"), rep.core, sets)
         res.replayed = RunStats(period)
         recorded: RunStats | None = None    # kept apart from the first difference on
         writer = None
         if out is not None:
             writer = ReplayOutput(out, source_path=src.path, source_metadata=src.metadata,
-                                  params=params, overrides=sets)
+                                  params=params, overrides=sets, core=rep.core)
         bar = Progress("replay", src.size_bytes, period, enabled=progress)   # None: on a terminal
         held: Mismatch | None = None       # the last tick's difference, not yet settled
         last: int | None = None
@@ -204,6 +208,20 @@ def prefetch_pays(path: str | os.PathLike[str]) -> bool:
     return big and cpus >= 2 and load < cpus - 1.0
 
 
+def _fingerprint(res: ReplayResult, recorded: Any, core: object, sets: Mapping[str, Any]) -> None:
+    """Compare the record's core fingerprint with the core built here (docs/replay.md)."""
+    if not isinstance(recorded, Mapping) or "coefficients" not in recorded:
+        return                          # a record made before fingerprints: nothing to say
+    here = core_fingerprint(core)
+    if sets:                            # overrides change the coefficients on purpose: the code tells
+        here = {**here, "coefficients": str(recorded["coefficients"])}
+    why = compare_fingerprints(recorded, here)
+    res.fingerprint_matches = why is None
+    if why is not None:
+        res.fingerprint = why
+        res.notes.append(why)
+
+
 def _continuity(res: ReplayResult, rec: RecordedTick, last: int | None) -> str | None:
     """Why the replay cannot be exact from `rec` on (noted in `res`), or None: the record
     does not start at tick 0, ticks are missing before it, or a parameter change for an
@@ -245,14 +263,21 @@ def _settle(res: ReplayResult, mismatch: Mismatch) -> bool:
     if res.first_difference is None:
         res.first_difference = mismatch
         rel = _last_bits(mismatch)
-        if rel is not None and not res.overrides:
-            res.notes.append(
-                f"the first difference is in the last bits (relative {rel:.1g}): the mark of a record "
-                "made where the numerical libraries round differently (numpy/scipy and BLAS/LAPACK, "
-                "which discretise the core's blocks at start-up, pick code paths by CPU features); "
-                "replay is bit for bit on a machine that computes the same block coefficients")
+        if rel is not None and not res.overrides and res.fingerprint is None:
+            if res.fingerprint_matches:
+                res.notes.append(
+                    f"the first difference is in the last bits (relative {rel:.1g}), yet the record's "
+                    "core was built to the same coefficients from the same code as here: not a "
+                    "machine's rounding")
+            else:
+                res.notes.append(
+                    f"the first difference is in the last bits (relative {rel:.1g}): the mark of a record "
+                    "made where the numerical libraries round differently (numpy/scipy and BLAS/LAPACK, "
+                    "which discretise the core's blocks at start-up, pick code paths by CPU features); "
+                    "replay is bit for bit on a machine that computes the same block coefficients")
     if res.checked:
-        res.failure = str(mismatch)
+        res.failure = (str(mismatch) if res.fingerprint is None else
+                       f"{res.fingerprint}; first difference: {mismatch}")
         return True
     return False
 

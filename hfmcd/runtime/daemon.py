@@ -27,6 +27,7 @@ from pathlib import Path
 
 from hfmcd import __version__
 from hfmcd.bus import BusConfig, open_bus, rx_budget
+from hfmcd.bus.inproc import INTERFACE as INPROC_INTERFACE
 from hfmcd.core import build_core
 from hfmcd.errors import ConfigError
 from hfmcd.params.mapping import core_config, is_calibrated
@@ -197,18 +198,23 @@ class Session:
         self.port = None
         try:
             if opt.record_dir:
-                meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict())
+                meta = standard_metadata(dbc_text=codec.dbc_text, dbc_name="hfmc.dbc", params=params.as_dict(),
+                                         core=core)
                 meta["run"] = {"version": __version__, "scenario": self.scenario_name or "",
-                               "interface": "virtual" if sim else opt.bus.interface}
+                               "interface": INPROC_INTERFACE if sim else opt.bus.interface}
+                # on the simulated clock no deadline is at stake: wait for a busy writer
+                # rather than drop a batch (a record with a gap cannot be checked by replay)
+                wait_s = 5.0 if sim and not opt.sim_realtime else 0.0
                 self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir,
-                                                              writer_cpus=writer_cpus(opt.realtime)), meta)
+                                                              writer_cpus=writer_cpus(opt.realtime),
+                                                              wait_when_full_s=wait_s), meta)
             if sim:
                 from hfmcd.runtime.simworld import SimulatedChair
 
                 assert scen is not None
                 self.clock = MonotonicClock() if opt.sim_realtime else SimulatedClock()
                 channel = f"hfmcd-sim-{os.getpid()}-{id(self.clock)}"
-                bus_cfg = BusConfig(interface="virtual", channel=channel, kernel_timestamps=False)
+                bus_cfg = BusConfig(interface=INPROC_INTERFACE, channel=channel, kernel_timestamps=False)
                 self.port = open_bus(bus_cfg, codec=codec, clock_ns=self.clock.now_ns)
                 self.chair = SimulatedChair(scen, bus_cfg, clock_ns=self.clock.now_ns, dt=cfg.dt, seed=opt.seed)
                 self.duration_s = opt.duration_s if opt.duration_s is not None else scen.duration_s

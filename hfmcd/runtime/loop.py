@@ -165,7 +165,9 @@ class ControlLoop:
                 continue
             status = self.builder.add(f.t_ns, f.arbitration_id, f.data, expected)
             if self.record_can:
-                records.append((ch.CAN_RX, f.t_ns, (f.arbitration_id, bytes(f.data), status)))
+                # the status as its int: an enum member costs pickle a class lookup, about
+                # 0.5 µs a frame (the writer names it, hfmcd.record.channels)
+                records.append((ch.CAN_RX, f.t_ns, (f.arbitration_id, bytes(f.data), int(status))))
         ti = self.builder.build(self.tick, start, self.port.bus_state,
                                 self.timing.consecutive_overruns, self.request)
         # update

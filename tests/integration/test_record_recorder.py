@@ -133,6 +133,52 @@ def test_write_never_blocks_on_a_stalled_writer_and_counts_every_drop(tmp_path: 
         assert [m.data["i"] for m in r.messages()] == [i for i, ok in enumerate(results) if ok]
 
 
+def test_on_a_simulated_clock_the_loop_waits_for_a_stopped_writer_instead_of_dropping(tmp_path: Path) -> None:
+    """wait_when_full_s (the simulated clock's recorder): a writer that falls behind for a
+    while costs the loop time, not records; one stopped for good costs one wait, then
+    drops are counted as ever."""
+    import threading
+
+    rec = Recorder.start(RecorderConfig(tmp_path, queue_capacity_bytes=64 * KIB, wait_when_full_s=30.0))
+    os.kill(rec.pid, signal.SIGSTOP)
+    # resume it once the loop has had to wait: the pipe (64 KiB) holds ~400 of these
+    resume = threading.Timer(0.3, os.kill, (rec.pid, signal.SIGCONT))
+    resume.start()
+    try:
+        results = [rec.write("/loop", i, {"i": i, "pad": "x" * 100}) for i in range(3000)]
+    finally:
+        resume.join()
+        os.kill(rec.pid, signal.SIGCONT)
+    assert all(results) and rec.stats().dropped == 0
+    final = rec.close()
+    assert final.written == 3000 and final.dropped == 0
+    (path,) = _files(tmp_path)
+    with open_record(path) as r:
+        assert [m.data["i"] for m in r.messages()] == list(range(3000))
+
+    stuck = Recorder.start(RecorderConfig(tmp_path / "stuck", queue_capacity_bytes=64 * KIB,
+                                          wait_when_full_s=0.05))
+    os.kill(stuck.pid, signal.SIGSTOP)
+    try:
+        results = [stuck.write("/loop", i, {"i": i, "pad": "x" * 100}) for i in range(3000)]
+    finally:
+        os.kill(stuck.pid, signal.SIGCONT)
+    accepted = results.count(True)
+    assert 0 < accepted < 3000
+    final = stuck.close()
+    assert final.written == accepted and final.dropped == 3000 - accepted
+    (path,) = _files(tmp_path / "stuck")
+    with open_record(path) as r:      # the stream kept step: what was accepted is all there
+        assert [m.data["i"] for m in r.messages()] == [i for i, ok in enumerate(results) if ok]
+
+
+def test_wait_when_full_is_validated() -> None:
+    for bad in (-1.0, math.nan, 61.0, True):
+        with pytest.raises(ParameterError) as e:
+            RecorderConfig("/tmp/x", wait_when_full_s=bad)
+        assert e.value.name == "wait_when_full_s"
+
+
 def test_a_frame_larger_than_the_pipe_goes_in_parts_and_keeps_the_stream_in_step(tmp_path: Path) -> None:
     with Recorder.start(RecorderConfig(tmp_path, queue_capacity_bytes=64 * KIB)) as rec:
         big = {"blob": "z" * (300 * KIB)}

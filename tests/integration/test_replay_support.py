@@ -87,10 +87,14 @@ def metadata_of(path: Path) -> dict[str, dict[str, str]]:
 Transform = Callable[[str, int, bytes], "list[tuple[str, int, bytes]] | None"]
 
 
-def rewrite(src: Path, dst: Path, transform: Transform, *, chunk_size: int = 64 * 1024) -> Path:
+def rewrite(src: Path, dst: Path, transform: Transform | None = None, *, chunk_size: int = 64 * 1024,
+            metadata: dict[str, dict[str, str]] | None = None) -> Path:
     """Copy `src` to `dst`; ``transform(topic, t_ns, data)`` returns the messages to write
-    in its place (None: the message unchanged, [] drops it)."""
-    f = McapFile(dst, metadata=metadata_of(src), chunk_size=chunk_size)
+    in its place (None: the message unchanged, [] drops it); `metadata` replaces records
+    of those names (None: leaves the record out)."""
+    meta = {**metadata_of(src), **(metadata or {})}
+    f = McapFile(dst, metadata={k: v for k, v in meta.items() if v is not None}, chunk_size=chunk_size)
+    transform = transform or (lambda topic, t_ns, data: None)
     with open_record(src) as r:
         for topic, t_ns, data in r.raw_messages():
             out = transform(topic, t_ns, data)

@@ -181,7 +181,9 @@ def test_fig_5_18_sweep_stable_iff_nominal_within_bound() -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(pos, pos, pos, pos, pos, st.floats(0.01, 0.999), st.floats(0.0, 1.0),
+# fb < 1: (5.15) is a strict bound, B_n = B_n_max puts a pole on the imaginary axis (hypothesis
+# found fb = 1.0: roots_max = 0.0 exactly)
+@given(pos, pos, pos, pos, pos, st.floats(0.01, 0.999), st.floats(0.0, 1.0, exclude_max=True),
        st.sampled_from([0.01, 1.0, 30.0, 1000.0]))
 def test_is_stable_with_observer_filter_agrees_with_the_roots(
         J: float, B: float, J_M: float, B_M: float, A: float, fj: float, fb: float,
@@ -192,9 +194,10 @@ def test_is_stable_with_observer_filter_agrees_with_the_roots(
     J_n, B_n, wc = fj * J_n_max, fb * B_n_max, wc_scale * (B + A) / J
     den = closed_loop_tf(J, B, J_M, B_M, A, J_n=J_n, B_n=B_n, dob_cutoff_rad_s=wc)[1]
     roots_max = np.max(np.roots(den).real)
-    if abs(roots_max) > 1e-9 * np.max(np.abs(np.roots(den))):   # not on the boundary
+    off_boundary = abs(roots_max) > 1e-9 * np.max(np.abs(np.roots(den)))
+    if off_boundary:   # numpy's roots cannot tell the sign of a pole on the boundary
         assert is_stable(J, B, J_M, B_M, A, J_n, B_n, dob_cutoff_rad_s=wc) == (roots_max < 0)
-    if B_n >= B:
+    if B_n >= B and off_boundary:
         # ΔB ≥ 0: every term of a2 a1 − a3 a0 is positive, so (5.15) suffices for any ω_c
         assert roots_max < 0
 

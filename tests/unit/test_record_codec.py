@@ -100,6 +100,28 @@ def test_encoded_tick_input_validates_against_its_schema(ti: TickInput) -> None:
     jsonschema.validate(decode_json(encode_json(tick_input_to_dict(ti))), CHANNELS["/tick"].json_schema)
 
 
+@settings(max_examples=300, deadline=None)
+@given(tick_inputs)
+def test_the_generated_decoder_equals_the_generic_walk(ti: TickInput) -> None:
+    # from_dict takes a generated straight-line path for the usual `/tick` object (replay's
+    # hot path); it must give what the generic walk gives, bit for bit and type for type
+    d = decode_json(encode_json(tick_input_to_dict(ti)))
+    fast, slow = TICK_INPUT_CODEC._fast_from_dict(d), TICK_INPUT_CODEC._from_dict(d)
+    assert _bits(fast) == _bits(slow) == _bits(ti)
+    assert [type(getattr(fast, n)) for n in TICK_INPUT_CODEC.names] == \
+        [type(getattr(slow, n)) for n in TICK_INPUT_CODEC.names]
+
+
+def test_the_generated_decoder_refuses_what_it_does_not_know() -> None:
+    # every refusal makes from_dict fall back to the walk, which names the fault (below)
+    good = tick_input_to_dict(TickInput(tick=1))
+    fast = TICK_INPUT_CODEC._fast_from_dict
+    for bad in ({**good, "speed": 1.0}, {k: v for k, v in good.items() if k != "tick"},
+                {**good, "motor_state": [0]}, {**good, "bus_state": 7}, {**good, "accel_x_m_s2": "fast"}):
+        with pytest.raises((KeyError, ValueError, TypeError)):
+            fast(bad)
+
+
 def test_non_finite_floats_are_json_strings_and_the_file_stays_valid_json() -> None:
     data = encode_json({"a": math.nan, "b": math.inf, "c": -math.inf, "d": [math.nan]})
     assert data == b'{"a":"NaN","b":"Infinity","c":"-Infinity","d":["NaN"]}'
