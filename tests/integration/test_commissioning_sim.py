@@ -129,6 +129,17 @@ def test_proposal_keeps_the_assist_stable_with_the_true_plant(runs, mass) -> Non
     assert m.J_n == p.J_n and m.stable
 
 
+def test_the_lightest_riders_proposal_keeps_every_rider_stable(runs) -> None:
+    # a chair shared by riders of different weight may run on the lightest one's nominal
+    # values: (5.15) wants J_n, B_n below the real ones, and the heavier riders' are larger
+    p = runs[min(MASSES)].status.result.proposal
+    d = DESIGN
+    for mass in MASSES:
+        truth = PlantParameters().for_rider(mass)
+        J_w, B_w = truth.J_theta / 2.0, truth.viscous_theta_nm_s_rad / 2.0
+        assert is_stable(J_w, B_w, d.J_M, d.B_M, d.A, p.J_n, p.B_n, d.dob_cutoff_rad_s), mass
+
+
 def test_a_heavy_riders_proposal_would_destabilise_a_light_rider() -> None:
     # why identification is per rider: the 120 kg proposal's J_n is beyond (5.15)'s bound
     # for the 40 kg plant, so a profile must never be reused for a lighter rider
