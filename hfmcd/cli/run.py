@@ -17,7 +17,7 @@ DEFAULT_SOCKET = "/run/hfmcd/control.sock"
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the daemon (or, with --sim, the simulated chair)",
                        description="Run the control loop. With --sim [SCENARIO] the daemon drives the "
-                                   "simulated chair on an in-process virtual bus, as fast as the CPU allows.")
+                                   "simulated chair on an in-process bus (hfmcd_inproc), as fast as the CPU allows.")
     p.add_argument("--config", metavar="FILE", help=f"YAML parameter file (default {DEFAULT_CONFIG} if it exists)")
     p.add_argument("--interface", default=None, help="python-can interface (default socketcan)")
     p.add_argument("--channel", default=None, help="CAN channel (default can0)")
