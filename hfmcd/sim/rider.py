@@ -5,9 +5,11 @@ rider means to put on each pushrim, a helper's push at the handles, the rider's 
 wheelie, the balance level the rider aims at. Randomness (stroke-to-stroke variation) is drawn
 once from an explicit seed when the pattern is built, so a call is a pure function of t_s.
 
-Two things a real rider does depend on the chair's state and are applied by the simulation
-with the functions at the end of this module: a hand cannot push a rim that runs away from it
-(:func:`hand_limited`), and a rider in a wheelie balances it (:func:`balance_torque_nm`).
+What a real rider does that depends on the chair's state is applied by the simulation with
+the functions at the end of this module: a hand cannot push a rim that runs away from it
+(:func:`hand_limited`), a rider in a wheelie balances it (:func:`balance_torque_nm`), and a
+rider with a target speed (``cruise_m_s``) sizes each stroke by the speed the chair lacks and
+grips the rims when it runs faster (:func:`cruise_push_scale`, :func:`cruise_hold_grip_nm`).
 
 Stroke shapes and sizes. The dissertation's fig. 5.14 ("usual torque pattern", image lost in
 the text) is described as step- or impulse-like strokes. Here a stroke is a half sine: push
@@ -43,6 +45,27 @@ GRIP_SLIP_M_S = 0.05
 BALANCE_STIFFNESS_NM_RAD = 400.0
 BALANCE_DAMPING_NM_S_RAD = 33.0
 
+#: Speed holding of a rider with a target speed (a pattern's ``cruise_m_s``). A push is a
+#: ballistic movement sized at the catch to make up the speed the chair lacks, by what the
+#: rider felt the last stroke give: s = clip((v_c − v) / g, 0, 1), g the speed gain of a full
+#: stroke (cruise_push_scale). The rider learns g from each stroke (its gain over its size,
+#: stroke_gain_m_s); before the first one, g = CRUISE_BAND_M_S. So the strokes stay full on
+#: an unassisted chair until it nears the cruise speed and become light on an assisted one,
+#: where a full 18 N·m stroke, (1 + α) = 2.5 times assisted, adds ≈ 0.75 m/s to a 100 kg
+#: chair (0.3 m/s unassisted): the riders of an assisted chair "push less", as the
+#: dissertation's aim is. A braking stroke is sized by the excess, clip((v − v_c)/band, 0, 1)
+#: (cruise_brake_scale). A rider whose chair runs faster than the cruise speed squeezes the
+#: rims, harder the faster it runs: HOLD_GRIP_NM_S_M per m/s of excess on each rim, at most
+#: HOLD_GRIP_MAX_NM (cruise_hold_grip_nm). 20 N·m per m/s on each rim holds the 11 N·m net
+#: pull of a 1:20 downhill (100 kg, rolling loss taken off) 0.28 m/s above cruise without
+#: assist, less with it; 15 N·m is a firm grip (about 55 N at the 0.27 m rim).
+CRUISE_BAND_M_S = 0.5
+#: A stroke smaller than this teaches the rider nothing about the chair's gain (noise, slope).
+GAIN_LEARN_MIN_SCALE = 0.2
+GAIN_MIN_M_S = 0.05
+HOLD_GRIP_NM_S_M = 20.0
+HOLD_GRIP_MAX_NM = 15.0
+
 _STROKE_TABLE = 256     # pre-drawn stroke amplitudes, reused cyclically
 
 
@@ -56,13 +79,15 @@ class RiderInput(NamedTuple):
     balance: float = math.nan    # wheelie: 0 casters down .. 1 at the balance point; NaN: none
     brake_l_nm: float = 0.0      # braking grip on the left rim, magnitude (friction, ≥ 0)
     brake_r_nm: float = 0.0
+    cruise_m_s: float = math.nan  # speed the rider means to hold (see cruise_push_scale); NaN: none
 
 
 HANDS_OFF = RiderInput()
 
 
 class RiderPattern(Protocol):
-    """Anything called as ``pattern(t_s) -> RiderInput``."""
+    """Anything called as ``pattern(t_s) -> RiderInput`` (the chair's speed is not an input:
+    speed holding is applied by the simulation from ``RiderInput.cruise_m_s``)."""
 
     def __call__(self, t_s: float) -> RiderInput: ...
 
@@ -94,6 +119,11 @@ def _check_gains(pattern: object) -> None:
         require_range(name, getattr(pattern, name), 0.0, 10.0)
 
 
+def _check_cruise(value: float) -> None:
+    if not (isinstance(value, (int, float)) and (math.isnan(value) or 0.0 < value <= 3.0)):
+        raise ParameterError("cruise_m_s", value, "must be NaN (no target speed) or in (0, 3] m/s")
+
+
 def _check_finite(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value)):
         raise ParameterError(name, value, "must be a finite number")
@@ -117,7 +147,10 @@ class PushStrokes:
     braking=True the strokes are braking grips of that size (friction on the rims, see
     `grip_torque_nm`) instead of pushes. The rider leans forward with the push (trunk flexion), lean =
     base_lean + lean · sin(π u / push_s); strokes start at start_s + n (push_s + recovery_s)
-    while that is before stop_s.
+    while that is before stop_s. cruise_m_s (NaN: none) is the speed the rider means to hold
+    from the first stroke to the end of the last one's recovery: the simulation sizes each
+    stroke by the chair's speed at its catch and grips when faster (`cruise_push_scale`,
+    `cruise_hold_grip_nm`).
     """
 
     peak_nm: float = 18.0
@@ -132,6 +165,7 @@ class PushStrokes:
     variability: float = 0.0
     seed: int = 0
     braking: bool = False
+    cruise_m_s: float = math.nan
     _amp: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -145,6 +179,7 @@ class PushStrokes:
         require_range("lean_rad", self.lean_rad, -0.5, 0.5, "rad")
         require_range("base_lean_rad", self.base_lean_rad, -0.5, 0.5, "rad")
         require_range("variability", self.variability, 0.0, 0.5)
+        _check_cruise(self.cruise_m_s)
         if self.variability > 0.0:
             draws = np.random.default_rng(self.seed).standard_normal(_STROKE_TABLE)
             amp = tuple(float(a) for a in np.clip(1.0 + self.variability * draws, 0.5, 1.5))
@@ -164,15 +199,18 @@ class PushStrokes:
         period = self.push_s + self.recovery_s
         n = int(dt // period)
         u = dt - n * period
-        if u >= self.push_s or self.start_s + n * period >= self.stop_s:
+        if self.start_s + n * period >= self.stop_s:
             return RiderInput(lean_rad=self.base_lean_rad)
+        if u >= self.push_s:
+            return RiderInput(lean_rad=self.base_lean_rad, cruise_m_s=self.cruise_m_s)
         shape = math.sin(math.pi * u / self.push_s)
         tau = self.peak_nm * self._amp[n % len(self._amp)] * shape
         lean = self.base_lean_rad + self.lean_rad * shape
         if self.braking:
             return RiderInput(0.0, 0.0, 0.0, lean, math.nan,
-                              tau * self.left_gain, tau * self.right_gain)
-        return RiderInput(tau * self.left_gain, tau * self.right_gain, 0.0, lean)
+                              tau * self.left_gain, tau * self.right_gain, self.cruise_m_s)
+        return RiderInput(tau * self.left_gain, tau * self.right_gain, 0.0, lean,
+                          cruise_m_s=self.cruise_m_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,6 +248,7 @@ class OneHandStrokes:
     defaults, below τ̇_0 = 20 N·m/s of (6.1): a steering stroke). jab_nm > 0 adds at the start
     of each stroke a bump jab·(1 − cos 2πu/jab_s)/2 whose peak rate is jab π / jab_s (≈ 314
     N·m/s for 8 N·m in 80 ms): short, so it adds little to the forward impulse (§6.2.1).
+    cruise_m_s as in `PushStrokes`.
     """
 
     side: str = "right"
@@ -221,6 +260,7 @@ class OneHandStrokes:
     jab_s: float = 0.08
     start_s: float = 0.0
     stop_s: float = math.inf
+    cruise_m_s: float = math.nan
 
     def __post_init__(self) -> None:
         if self.side not in ("left", "right"):
@@ -232,6 +272,7 @@ class OneHandStrokes:
         require_range("jab_nm", self.jab_nm, 0.0, 100.0, "N·m")
         require_positive("jab_s", self.jab_s)
         _check_window(self.start_s, self.stop_s)
+        _check_cruise(self.cruise_m_s)
 
     @property
     def period_s(self) -> float:
@@ -256,8 +297,8 @@ class OneHandStrokes:
         if u < self.jab_s and self.jab_nm > 0.0:
             tau += self.jab_nm * (0.5 - 0.5 * math.cos(2.0 * math.pi * u / self.jab_s))
         if self.side == "left":
-            return RiderInput(tau_l_nm=tau)
-        return RiderInput(tau_r_nm=tau)
+            return RiderInput(tau_l_nm=tau, cruise_m_s=self.cruise_m_s)
+        return RiderInput(tau_r_nm=tau, cruise_m_s=self.cruise_m_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,7 +366,8 @@ class WheelieAction:
 
 @dataclass(frozen=True, slots=True)
 class Overlay:
-    """Several patterns at once: torques, forces and leans add; the first balance level wins."""
+    """Several patterns at once: torques, forces and leans add; the first balance level and
+    the first cruise speed (not NaN) win."""
 
     patterns: tuple[RiderPattern, ...]
 
@@ -335,7 +377,7 @@ class Overlay:
 
     def __call__(self, t_s: float) -> RiderInput:
         tl = tr = f = lean = bl = br = 0.0
-        balance = math.nan
+        balance = cruise = math.nan
         for p in self.patterns:
             x = p(t_s)
             tl += x.tau_l_nm
@@ -346,7 +388,9 @@ class Overlay:
             br += x.brake_r_nm
             if math.isnan(balance):
                 balance = x.balance
-        return RiderInput(tl, tr, f, lean, balance, bl, br)
+            if math.isnan(cruise):
+                cruise = x.cruise_m_s
+        return RiderInput(tl, tr, f, lean, balance, bl, br, cruise)
 
 
 @dataclass(frozen=True, slots=True)
@@ -395,6 +439,50 @@ def grip_torque_nm(brake_nm: float, rim_speed_m_s: float) -> float:
     """
     u = rim_speed_m_s / GRIP_SLIP_M_S
     return -brake_nm * (1.0 if u > 1.0 else (-1.0 if u < -1.0 else u))
+
+
+def cruise_push_scale(speed_m_s: float, cruise_m_s: float,
+                      gain_m_s: float = CRUISE_BAND_M_S) -> float:
+    """Size (0..1) of a push stroke a rider holding `cruise_m_s` starts at `speed_m_s`.
+
+    s = clip((v_c − v) / g, 0, 1), g = `gain_m_s` the speed a full stroke adds: the stroke
+    that makes up the lacking speed, full when far below the cruise speed, none at or above
+    it (the rider rides the rims instead of pushing on). NaN cruise: 1 (the pattern's stroke).
+    """
+    if math.isnan(cruise_m_s):
+        return 1.0
+    return min(1.0, max(0.0, (cruise_m_s - speed_m_s) / gain_m_s))
+
+
+def stroke_gain_m_s(gain_m_s: float, scale: float, catch_speed_m_s: float,
+                    release_speed_m_s: float) -> float:
+    """The rider's new estimate of a full stroke's speed gain after a stroke of size `scale`.
+
+    g = (v_release − v_catch) / s, at least GAIN_MIN_M_S; unchanged after a stroke smaller
+    than GAIN_LEARN_MIN_SCALE (its gain is mostly slope and rolling loss).
+    """
+    if scale < GAIN_LEARN_MIN_SCALE:
+        return gain_m_s
+    return max(GAIN_MIN_M_S, (release_speed_m_s - catch_speed_m_s) / scale)
+
+
+def cruise_brake_scale(speed_m_s: float, cruise_m_s: float) -> float:
+    """Size (0..1) of a braking grip stroke started at `speed_m_s`: clip((v − v_c)/band, 0, 1)."""
+    if math.isnan(cruise_m_s):
+        return 1.0
+    return min(1.0, max(0.0, (speed_m_s - cruise_m_s) / CRUISE_BAND_M_S))
+
+
+def cruise_hold_grip_nm(speed_m_s: float, cruise_m_s: float) -> float:
+    """Grip (N·m, ≥ 0, on each rim) of a rider whose chair runs faster than `cruise_m_s`.
+
+    min(HOLD_GRIP_NM_S_M · (v − v_c), HOLD_GRIP_MAX_NM) above the cruise speed, 0 below it and
+    for NaN; a friction grip (`grip_torque_nm`).
+    """
+    excess = speed_m_s - cruise_m_s        # NaN compares False: no grip
+    if not excess > 0.0:
+        return 0.0
+    return min(HOLD_GRIP_NM_S_M * excess, HOLD_GRIP_MAX_NM)
 
 
 def balance_torque_nm(target_pitch_rad: float, pitch_rad: float, pitch_rate_rad_s: float) -> float:

@@ -3,9 +3,11 @@
 The ground is a course of straight segments laid along the path the chair travels (indexed by
 the distance s = r θ its wheels have rolled, forward positive, so rolling back down a hill
 comes back over the same ground), joined by short smooth transitions. The first segment
-extends backward from s = 0 and the last one forward past its end. What the rider does is a pattern in time (`hfmcd.sim.rider`); the
-rider does not watch where the chair is, so in chained scenarios the strokes may meet the
-ground a little early or late depending on how much the assist helped.
+extends backward from s = 0 and the last one forward past its end. What the rider does is a
+pattern in time (`hfmcd.sim.rider`) with the speed the rider means to hold (``cruise_m_s``):
+the rider watches the chair's speed (pushes less when it is fast, grips when it runs away)
+but not where it is, so in chained scenarios (the tour) the parts are timed for the assisted
+chair; without assist the tour's rider falls behind its timeline (stalls on the hill).
 
 `SCENARIOS` holds the named scenarios; each is short enough for fast tests.
 """
@@ -163,18 +165,33 @@ _CROSS = 0.05       # rad, right side lower: a steep pavement camber
 #: with the rims reads as a push) nor rolling, so slopes are reached from level ground.
 ARM_S = 1.5
 
-_LEVEL_STROKES = PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=20.0, variability=0.1, seed=1)
+# The speeds the riders mean to hold (m/s; hfmcd.sim.rider.cruise_push_scale): they push to
+# reach them and not on when faster, and grip the rims when the chair runs away. Chosen as
+# the unassisted chair's own speeds for these strokes, so that without assist the patterns
+# act nearly as before and with assist the chair stays below the safety limits it is not
+# meant to test: 6 km/h overspeed (1.67 m/s), 1.0 m/s downhill (stop), its clear speed 0.86.
+_CRUISE_LEVEL = 1.2          # an everyday pushing speed, 0.47 m/s below the overspeed derate
+_CRUISE_UP = 1.0             # climbing 1:20
+_CRUISE_TOUR_UP = 1.1        # the tour's hill: its strokes run on over the crest to the descent
+_CRUISE_CREST = 0.5          # rolling to a crest before a descent
+_CRUISE_DOWN = 0.6           # descending 1:20, held 0.26 m/s below the downhill clear speed
+_CRUISE_CROSS = 1.0
+_CRUISE_ONE_HAND = 1.0
+
+_LEVEL_STROKES = PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=20.0, variability=0.1, seed=1,
+                             cruise_m_s=_CRUISE_LEVEL)
 _UPHILL_STROKES = PushStrokes(peak_nm=25.0, push_s=0.5, recovery_s=0.45, start_s=ARM_S + 0.5,
                               stop_s=ARM_S + 22.0, lean_rad=-0.08, base_lean_rad=-0.12,
-                              variability=0.1, seed=2)
+                              variability=0.1, seed=2, cruise_m_s=_CRUISE_UP)
 # parked on the level with the casters' chord point 0.12 m short of the crest's blend (the
 # level ends at 0.6 m, its blend begins at 0.35 m, the chord point is 0.23 m ahead of the
 # rear wheels): two strokes roll it over (at ≈ 4.7 s unassisted), hands off, braking grips
 _DOWNHILL = Overlay((
-    PushStrokes(peak_nm=15.0, start_s=ARM_S, stop_s=ARM_S + 2.0),
+    PushStrokes(peak_nm=15.0, start_s=ARM_S, stop_s=ARM_S + 2.0, cruise_m_s=_CRUISE_CREST),
     PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=ARM_S + 6.5, stop_s=ARM_S + 27.5,
-                lean_rad=0.0, variability=0.1, seed=3, braking=True)))
-_CROSS_STROKES = PushStrokes(peak_nm=12.0, start_s=ARM_S, stop_s=ARM_S + 19.5)
+                lean_rad=0.0, variability=0.1, seed=3, braking=True, cruise_m_s=_CRUISE_DOWN)))
+_CROSS_STROKES = PushStrokes(peak_nm=12.0, start_s=ARM_S, stop_s=ARM_S + 19.5,
+                             cruise_m_s=_CRUISE_CROSS)
 # the push at 13 s: 26 N·m a rim, 52 N·m in all, 1.5 τ* of the default chair (τ* ≈ 34.5 N·m,
 # docs/simulator.md), the plant tests' hard push: the casters lift for 0.35 s, to 0.046 rad
 # the wheelie alone (the tour's last part): with the assist the push above is no longer 1.5 τ*
@@ -184,9 +201,10 @@ _WHEELIE = Overlay((_WHEELIE_BALANCE,
                                 stop_s=13.1, lean_rad=0.0)))
 _ONE_HAND = Overlay((
     OneHandStrokes(side="right", peak_nm=10.0, rise_s=1.0, fall_s=0.5, recovery_s=0.6,
-                   start_s=ARM_S + 0.5, stop_s=ARM_S + 7.0),
+                   start_s=ARM_S + 0.5, stop_s=ARM_S + 7.0, cruise_m_s=_CRUISE_ONE_HAND),
     OneHandStrokes(side="right", peak_nm=12.0, rise_s=0.4, fall_s=0.4, recovery_s=0.7,
-                   jab_nm=8.0, jab_s=0.08, start_s=ARM_S + 8.0, stop_s=ARM_S + 24.0)))
+                   jab_nm=8.0, jab_s=0.08, start_s=ARM_S + 8.0, stop_s=ARM_S + 24.0,
+                   cruise_m_s=_CRUISE_ONE_HAND)))
 
 _TOUR_COURSE = Course((
     Segment(15.0),
@@ -197,19 +215,21 @@ _TOUR_COURSE = Course((
     Segment(20.0, cross_slope_rad=_CROSS),
     Segment(100.0),
 ))
-# The tour's hill strokes are a little harder than the uphill scenario's (27 against 25 N·m):
-# without assist the chair then crests the 5 m ramp at ≈ 25 s, 7 s before the rider's next
-# part; at 25 N·m it stalls 0.2 m short and rolls back down when the strokes end.
+# The tour's parts are timed for the assisted chair (tests/integration/test_closed_loop_tour.py):
+# at its riders' speeds it reaches the hill at ≈ 15 s, the descent at ≈ 26 s (the hill part's
+# strokes end at 24 s, then the rider holds 0.6 m/s), the camber at ≈ 54 s and leaves it before
+# the one-hand part (72 s), which spins the chair in CONVENTIONAL mode on level ground. The
+# hill strokes are harder than the uphill scenario's (27 against 25 N·m).
 _TOUR_RIDER = Sequence((
-    (0.0, PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=14.0, variability=0.1, seed=11)),
-    (14.0, PushStrokes(peak_nm=27.0, push_s=0.5, recovery_s=0.45, stop_s=18.0,
-                       lean_rad=-0.08, base_lean_rad=-0.12, variability=0.1, seed=12)),
-    (32.0, PushStrokes(peak_nm=15.0, stop_s=4.0)),
-    (38.0, PushStrokes(peak_nm=12.0, push_s=0.6, recovery_s=0.6, start_s=3.0, stop_s=14.0,
-                       lean_rad=0.0, seed=13, braking=True)),
-    (54.0, PushStrokes(peak_nm=12.0, stop_s=14.0)),
-    (70.0, _ONE_HAND),
-    (96.0, _WHEELIE_BALANCE),
+    (0.0, PushStrokes(peak_nm=18.0, start_s=1.0, stop_s=14.0, variability=0.1, seed=11,
+                      cruise_m_s=_CRUISE_LEVEL)),
+    (14.0, PushStrokes(peak_nm=27.0, push_s=0.5, recovery_s=0.45, stop_s=10.0,
+                       lean_rad=-0.08, base_lean_rad=-0.12, variability=0.1, seed=12,
+                       cruise_m_s=_CRUISE_TOUR_UP)),
+    (24.0, PushStrokes(peak_nm=12.0, stop_s=22.0, lean_rad=0.0, cruise_m_s=_CRUISE_DOWN)),
+    (46.0, PushStrokes(peak_nm=12.0, stop_s=24.0, cruise_m_s=_CRUISE_CROSS)),
+    (72.0, _ONE_HAND),
+    (98.0, _WHEELIE_BALANCE),
 ))
 
 

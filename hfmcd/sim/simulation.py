@@ -11,7 +11,11 @@ rider does depend on the chair and are applied here: the hands cannot push rims 
 from them (`rider.hand_limited`, also for a helper's walking speed), and a rider in a wheelie
 balances it (`rider.balance_torque_nm`) about a target between the casters' pitch (balance
 level 0) and the balance point φ0 − lean (level 1); a braking grip is friction
-(`rider.grip_torque_nm`). The rim sensors see all of it.
+(`rider.grip_torque_nm`); a rider with a target speed (`RiderInput.cruise_m_s`) sizes each
+stroke at its catch by the speed the chair lacks and what the last stroke gave
+(`rider.cruise_push_scale`, `rider.stroke_gain_m_s`, `rider.cruise_brake_scale`) and holds
+that size for the stroke, and grips the rims while the chair runs faster
+(`rider.cruise_hold_grip_nm`). The rim sensors see all of it.
 
 No clock: time is tick · dt. Randomness: one numpy Generator, seeded from `seed` (or the
 scenario's seed), owned by the sensor model.
@@ -28,8 +32,9 @@ from hfmcd.errors import ParameterError
 from hfmcd.sim.plant import (DriveState, GroundSlope, PitchContact, PlantParameters, PlantState,
                              chair_slopes, disturbances, drive_step, initial_drive,
                              initial_state, plant_step)
-from hfmcd.sim.rider import (HANDS_OFF, RiderInput, balance_torque_nm, grip_torque_nm,
-                             hand_limited)
+from hfmcd.sim.rider import (CRUISE_BAND_M_S, HANDS_OFF, RiderInput, balance_torque_nm, cruise_brake_scale,
+                             cruise_hold_grip_nm, cruise_push_scale, grip_torque_nm,
+                             hand_limited, stroke_gain_m_s)
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.sensors import SensorModel, SensorParameters, SensorReadings
 from hfmcd.types import require_positive
@@ -109,6 +114,11 @@ class ChairSimulation:
                                     scenario.initial_motor_temp_c)
         self._tick = 0
         self._applied = HANDS_OFF
+        self._stroking = False          # the pattern's hands were on the rims last period
+        self._stroke_scale = 1.0        # size of the current stroke, set at its catch
+        self._stroke_push = False       # the current stroke is a push (not a braking grip)
+        self._catch_speed = 0.0         # chair speed at the current stroke's catch, m/s
+        self._stroke_gain = CRUISE_BAND_M_S   # the rider's idea of a full push's speed gain
         self._readings = self._read()
 
     # -- what callers look at ---------------------------------------------------------------
@@ -181,6 +191,26 @@ class ChairSimulation:
         st = self._state
         x = self.scenario.rider(t_s)
         tau_l, tau_r = x.tau_l_nm, x.tau_r_nm
+        brake_l, brake_r = x.brake_l_nm, x.brake_r_nm
+        stroking = bool(tau_l or tau_r or brake_l or brake_r)
+        cruise = x.cruise_m_s
+        v = p.wheel_radius_m * st.theta_dot_rad_s
+        if cruise == cruise:                          # not NaN: the rider holds a speed
+            if stroking and not self._stroking:       # the catch: size this stroke
+                self._stroke_push = not (brake_l or brake_r)
+                self._catch_speed = v
+                self._stroke_scale = (cruise_push_scale(v, cruise, self._stroke_gain)
+                                      if self._stroke_push else cruise_brake_scale(v, cruise))
+            s = self._stroke_scale
+            hold = cruise_hold_grip_nm(v, cruise)
+            tau_l, tau_r = tau_l * s, tau_r * s
+            brake_l, brake_r = brake_l * s + hold, brake_r * s + hold
+        elif stroking and not self._stroking:
+            self._stroke_push = False                 # a stroke without a target teaches nothing
+        if self._stroking and not stroking and self._stroke_push:   # the release: learn
+            self._stroke_gain = stroke_gain_m_s(self._stroke_gain, self._stroke_scale,
+                                                self._catch_speed, v)
+        self._stroking = stroking
         if x.balance == x.balance:                    # not NaN: the rider balances
             caster = chair_slopes(st, self._ground)[2]
             balance_point = p.phi0_rad - x.lean_rad
@@ -194,15 +224,15 @@ class ChairSimulation:
         v_r = rim * st.theta_dot_r_rad_s
         tau_l = hand_limited(tau_l, v_l, hand)
         tau_r = hand_limited(tau_r, v_r, hand)
-        if x.brake_l_nm:
-            tau_l += grip_torque_nm(x.brake_l_nm, v_l)
-        if x.brake_r_nm:
-            tau_r += grip_torque_nm(x.brake_r_nm, v_r)
+        if brake_l:
+            tau_l += grip_torque_nm(brake_l, v_l)
+        if brake_r:
+            tau_r += grip_torque_nm(brake_r, v_r)
         push = x.push_force_n
         if push != 0.0:
             push = hand_limited(push, p.wheel_radius_m * st.theta_dot_rad_s,
                                 p.helper_speed_max_m_s)
-        return RiderInput(tau_l, tau_r, push, x.lean_rad, x.balance, x.brake_l_nm, x.brake_r_nm)
+        return RiderInput(tau_l, tau_r, push, x.lean_rad, x.balance, brake_l, brake_r, cruise)
 
     def _read(self) -> SensorReadings:
         a = self._applied

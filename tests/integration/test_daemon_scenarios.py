@@ -17,16 +17,26 @@ from hfmcd.sim.scenarios import SCENARIOS
 from hfmcd.types import SafetyState
 
 # chair time each scenario runs for: arming (≈ 1 s at rest, hfmcd.sim.scenarios.ARM_S),
-# soft start (0.5 s) and a few strokes (the whole tour is the slow test)
+# soft start (0.5 s) and the part that shows the scenario: on the ramp (uphill from ≈ 4 s,
+# downhill from ≈ 3 s), on the camber (from ≈ 3 s), the one-hand jab strokes (from 9.5 s);
+# the wheelie's balance (2–8 s) but not its hard push at 13 s, whose tip-over ESTOP is that
+# scenario's own event; the whole tour is the slow test
 SHORT_S = {
     "standstill": 4.0,
-    "level": 6.0,
-    "uphill": 8.0,
-    "downhill": 8.0,
-    "cross-slope": 8.0,
+    "level": 10.0,
+    "uphill": 14.0,
+    "downhill": 12.0,
+    "cross-slope": 12.0,
     "wheelie": 8.0,
-    "one-hand": 8.0,
+    "one-hand": 14.0,
     "tour": 8.0,
+}
+# where the chair must be at the end of its window: on the ground the scenario is about
+# (truth: slope along and across its heading, rad; the ramps and the camber are 0.05)
+ON_GROUND = {
+    "uphill": lambda t: t.along_slope_rad > 0.04,
+    "downhill": lambda t: t.along_slope_rad < -0.04,
+    "cross-slope": lambda t: abs(t.cross_slope_rad) > 0.04,
 }
 PUSH_NM = 10.0          # a push: both rims together above this (a hand resting is < 3 N·m)
 # one hand on one rim: strokes of 10 N·m peak, read lower as the rim runs away from the hand
@@ -70,6 +80,16 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
 
     st = states(rec)
     assert "ACTIVE" in st.values(), f"never ACTIVE: {[m['reason'] for m in rec.data('/safety')]}"
+    # the riders hold speeds below the safety limits (hfmcd.sim.scenarios, cruise_m_s): from
+    # arming to the end of the window the chair is assisted in every period, no event at all
+    # (the shutdown's controlled stop after the window is not part of the scenario)
+    end = round(SHORT_S[name] / d.period_s)
+    run = [st[o.tick] for o in d.outputs if o.tick < end]
+    first = run.index("ACTIVE")
+    assert first * d.period_s < 1.5
+    assert set(run[first:]) == {"ACTIVE"}, [m["reason"] for m in rec.data("/safety")]
+    if name in ON_GROUND:
+        assert ON_GROUND[name](d.chair.sim.truth()), d.chair.sim.truth()
     cmd = rec.by_tick("/command")
     # no torque outside ACTIVE and DEGRADED (STANDBY, FAULT, ESTOP) but the assist ramping
     # out in SAFE_STOP (the shutdown's controlled stop): there within its scale of the limit
@@ -96,13 +116,15 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
 
 
 @pytest.mark.slow
-def test_the_whole_tour_runs_without_a_fault_or_an_estop(drive):
+def test_the_whole_tour_is_assisted_from_arming_to_its_end(drive):
     """All 118 s of the tour (level, up, down, cross slope, one-hand, wheelie) in one run:
-    nothing latches. Stops at the first FAULT or ESTOP. (Not assisted throughout: the
-    rider's timeline is the unassisted chair's, the assisted chair reaches the downhill at
-    2.15 m/s at 19 s and its downhill-overspeed stop runs until it rests, docs/simulator.md.)"""
+    ACTIVE in every period from arming to the end, no safety event (its riders hold speeds
+    below the limits; part by part in tests/integration/test_closed_loop_tour.py). Stops at
+    the first period in another state."""
     d = drive("tour", record=False, shutdown_max_s=0.2)
     d.armed()
-    out = d.until(lambda o: o.safety.state in (SafetyState.FAULT, SafetyState.ESTOP) or d.chair.done,
+    out = d.until(lambda o: o.safety.state != SafetyState.ACTIVE or d.chair.done,
                   SCENARIOS["tour"].duration_s + 1.0, "the end of the tour")
     assert d.chair.done, f"{out.safety.state.name} at {out.tick * d.period_s:.2f} s: {out.safety.reason}"
+    camber_end = sum(g.length_m for g in SCENARIOS["tour"].course.segments[:6])
+    assert d.chair.sim.truth().distance_m > camber_end    # past the camber: every part run

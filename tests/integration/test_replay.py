@@ -28,7 +28,7 @@ from hfmcd.replay import ReplaySource, Replayer, run_replay
 from hfmcd.sim.rider import PushStrokes
 from hfmcd.types import AssistMode
 
-TOUR_S = 5.0          # arms at 1 s, strokes, an overspeed DEGRADED at 3.4 s: ~2500 ticks
+TOUR_S = 5.0          # arms at 1 s, strokes (assisted, below the overspeed): ~2500 ticks
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +61,8 @@ def test_a_recorded_tour_replays_bit_for_bit(tour):
     assert res.ok and res.failure is None, res.text()
     assert res.ticks == _count(tour, "/tick") and res.first_tick == 0
     assert res.first_difference is None and not res.truncated
-    # the replay saw the safety transitions the daemon made (arming, the overspeed)
-    assert [s for _, s, _ in res.replayed.transitions][:2] == ["ACTIVE", "DEGRADED"]
+    # the replay saw the safety transitions the daemon made (arming, the shutdown's stop)
+    assert [s for _, s, _ in res.replayed.transitions][:2] == ["ACTIVE", "SAFE_STOP"]
 
 
 def test_hfmcd_replay_check_passes_with_exit_status_0(tour):
