@@ -92,6 +92,11 @@ from hfmcd.types import (
 )
 
 LATERAL_TYPES = ("none", "force", "position")
+#: Bound on a wheel's rate against the frame (rad/s) that an encoder step is held to. The
+#: chair is limited to 6 km/h (5.6 rad/s at r = 0.3 m), a wheel spun by hand in the air
+#: reaches ~15 rad/s, and a hub motor's count also moves with the pitch rate (< 3 rad/s
+#: below the tip-over trip): 40 rad/s keeps a margin of 2 over all of them together.
+MAX_WHEEL_RATE_RAD_S = 40.0
 _ATTENUATED = frozenset({AssistMode.CONVENTIONAL, AssistMode.ONE_HAND})  # modes running fig. 4.5
 #: The STANDBY reason while an assist is asked for on a chair without a calibration.
 NOT_CALIBRATED_REASON = ("not calibrated: assist withheld; run `hfmcd calibrate` (chair at rest, "
@@ -235,7 +240,9 @@ class Core:
         self.correction = None if c.correction.identity else c.correction
         self.calibrated = c.calibrated
         self.counts_per_rev = chair.encoder_counts_per_rev
-        self.unwrap = EncoderUnwrapper()
+        # the most a wheel turns in one period against the frame: MAX_WHEEL_RATE_RAD_S
+        self.unwrap = EncoderUnwrapper(max_step_counts=max(
+            1.0, MAX_WHEEL_RATE_RAD_S * c.dt * chair.encoder_counts_per_rev / (2.0 * math.pi)))
         J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
         # appendix B's observer poles, slowed at low loop rates so that |p|·dt stays
         # within the discretisation bound (0.45 < 0.5, see hfmcd.control.discrete)
@@ -321,6 +328,19 @@ class Core:
             onehand=self.onehand.initial_state(),
         )
 
+    def _dob_step(self, dob: tuple, speed: tuple, torque_nm: float, omega_rad_s: float
+                  ) -> tuple[tuple, float]:
+        """One wheel's reaction torque observer (figs. 5.6/5.7) on that wheel's speed.
+
+        (5.14) differentiates ω (d̂ ≈ g J_n ω on a step of ω), so it is only fed a measured
+        speed: while the wheel's speed estimate is lost (its encoder missing for longer
+        than the speed observer predicts, appendix B) it gives no estimate, 0 N·m, and
+        waits restarted at the held speed, so that the estimate resumes without a kick.
+        """
+        if self.speed.lost(speed):
+            return self.dob.initial_state(omega_rad_s), 0.0
+        return self.dob.step(dob, torque_nm, omega_rad_s)
+
     # -- one period ----------------------------------------------------------------------
 
     def step(self, s: CoreState, t: TickInput) -> tuple[CoreState, TickOutput]:
@@ -339,10 +359,11 @@ class Core:
 
         # 1. estimation ----------------------------------------------------------------
         enc_l, enc_r = s.enc_l, s.enc_r
+        since = s.ticks_since_valid      # periods since each node's last sample, less one
         if mot_l:
-            enc_l, _ = self.unwrap.step(enc_l, t.encoder_count_l)
+            enc_l, _ = self.unwrap.step(enc_l, t.encoder_count_l, since[NodeId.MOTOR_L] + 1)
         if mot_r:
-            enc_r, _ = self.unwrap.step(enc_r, t.encoder_count_r)
+            enc_r, _ = self.unwrap.step(enc_r, t.encoder_count_r, since[NodeId.MOTOR_R] + 1)
         n_l, n_r = enc_l.unwrapped, enc_r.unwrapped
         speed_l, w_enc_l = self.speed.step(s.speed_l, n_l, tq_l + rim_l, valid=mot_l)
         speed_r, w_enc_r = self.speed.step(s.speed_r, n_r, tq_r + rim_r, valid=mot_r)
@@ -367,8 +388,8 @@ class Core:
         phi_dot = est.phi_dot_rad_s
         om_l = w_enc_l - phi_dot
         om_r = w_enc_r - phi_dot
-        dob_l, d_l = self.dob.step(s.dob_l, tq_l, om_l)
-        dob_r, d_r = self.dob.step(s.dob_r, tq_r, om_r)
+        dob_l, d_l = self._dob_step(s.dob_l, speed_l, tq_l, om_l)
+        dob_r, d_r = self._dob_step(s.dob_r, speed_r, tq_r, om_r)
         sit_state, situation = self.situation.step(s.situation, est)
         slope = sit_state.slope_rad
         gravity_slope_nm = self._gravity_nm * math.sin(slope)

@@ -41,6 +41,22 @@ both. With ``latched_error=False`` the observer is the conventional switch of (B
 L places the eigenvalues of M = (I − L C_d) A_d at exp(s_i T) for the continuous poles
 s_i of the config (scipy.signal.place_poles on the pair (A_dᵀ, (C_d A_d)ᵀ)).
 
+Missing samples. Appendix B's observer sees the encoder every period; a count that is
+not read at all is not the latch's case (B.6)–(B.8), where the count is read and only has
+not changed, so condition 2 still bounds x⁻ to one count. Without a reading the step
+predicts with the latched error (``valid=False``), but only for ``max_predict_s``: the
+gain L was placed for one period of prediction, and the error transition of "N periods
+predicted, then one update" (:meth:`InstantaneousSpeedObserver.gap_spectral_radius`, on
+the error and the shadow error) has a spectral radius above 1 once N T exceeds ~0.07 s at
+the default poles (≈ 2 at N = 75; 45 for 3 updates after N = 500, at T = 2 ms): an estimator
+fed intermittent samples after long gaps then grows without bound, the disturbance state
+d̂ multiplying each gap's drift (l_d ≈ 200 N·m per rad of angle error). Past the horizon
+the estimate is *lost*: the state is held (no drift of θ̂, ω̂ held), and the first valid
+count restarts the observer there, θ̂ in the middle of that count's interval, ω̂ the held
+estimate, d̂ and the shadow error 0. The restart does not divide the count's change by
+the gap: in a starved loop ticks are not time, and that quotient is unbounded. The
+horizon is shortened, at construction, to the longest whose every gap is contracting.
+
 A hub motor's encoder measures the wheel against the frame, so with such encoders ω̂ is
 the wheel's speed relative to the frame, θ̇ + φ̇; the wheel's speed over the ground is
 ω̂ minus the pitch rate (the gyro, or the operational observer's φ̇). On level ground the
@@ -78,6 +94,7 @@ class SpeedObserverConfig:
     dt: float = 0.002                  # s
     poles_rad_s: tuple[float, float, float] = (-20.0, -30.0, -40.0)
     latched_error: bool = True         # False: conventional observer (B.3)
+    max_predict_s: float = 0.02        # s without a sample predicted through (at most); then lost
 
     def __post_init__(self) -> None:
         require_positive("J_n", self.J_n)
@@ -94,6 +111,9 @@ class SpeedObserverConfig:
                 raise ParameterError("poles_rad_s", poles,
                                      "must be 3 finite negative reals (rad/s)")
             check_pole_dt("poles_rad_s", -p, self.dt)
+        if not (isinstance(self.max_predict_s, (int, float)) and math.isfinite(self.max_predict_s)
+                and 0.0 <= self.max_predict_s <= 1.0):
+            raise ParameterError("max_predict_s", self.max_predict_s, "must be in [0, 1] s")
         ordered = sorted(poles)
         if min(b - a for a, b in zip(ordered, ordered[1:])) < 1e-3 * abs(ordered[0]):
             raise ParameterError("poles_rad_s", poles,
@@ -110,13 +130,15 @@ class SpeedObserverState(NamedTuple):
     last_count: int = 0
     initialised: bool = False
     rejected: int = 0           # non-finite torques, taken as 0 N·m
+    missed: int = 0             # consecutive periods without a sample (see "Missing samples")
 
 
 class InstantaneousSpeedObserver:
     """Appendix B's observer for one wheel; see the module docstring.
 
     Attributes: ``A_d, B_d, C_d`` (numpy), ``L`` (3x1), ``M = (I − L C_d) A_d``,
-    ``resolution_rad`` = 2π / counts_per_rev.
+    ``resolution_rad`` = 2π / counts_per_rev, ``max_predict_periods`` (missing samples
+    predicted through; one more and the estimate is lost, :meth:`lost`).
     """
 
     def __init__(self, config: SpeedObserverConfig | None = None) -> None:
@@ -147,6 +169,55 @@ class InstantaneousSpeedObserver:
                                             bd[0], bd[1]))
         self._l = tuple(float(v) for v in lv)
         self._latched = bool(cfg.latched_error)
+        # predict through max_predict_s at most, and only through gaps whose cycle contracts
+        self.max_predict_periods = self._contracting_periods(int(cfg.max_predict_s / cfg.dt + 1e-9))
+
+    def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        a, lc = self.A_d, self.L @ self.C_d
+        i3, z3 = np.eye(3), np.zeros((3, 3))
+        e1 = np.array([[0.0], [1.0], [0.0]])
+        upd = np.block([[(i3 - lc) @ a, z3], [(i3 - lc) @ e1 @ self.C_d @ a, z3]])
+        if self._latched:
+            miss = np.block([[a, -lc @ a], [z3, self.M]])
+        else:
+            miss = np.block([[a, z3], [z3, z3]])
+        return upd, miss
+
+    def _contracting_periods(self, periods: int) -> int:
+        """The largest n <= periods such that every gap of 0..n is contracting."""
+        upd, miss = self._matrices()
+        t = upd
+        for n in range(periods + 1):
+            if float(np.max(np.abs(np.linalg.eigvals(t)))) >= 1.0:
+                return n - 1
+            t = t @ miss
+        return periods
+
+    def gap_spectral_radius(self, periods: int) -> float:
+        """Largest spectral radius, over gaps of 0..``periods`` missing samples, of the
+        noise-free error transition "gap predicted, then one update" (module docstring).
+
+        Error e = x − x̂ and shadow z: a missing sample gives e ← A_d e − L C_d A_d z,
+        z ← M z (latched; both without feedback if not); an update gives
+        e ← (I − L C_d) A_d e, z ← (I − L C_d) E1 C_d A_d e.
+        """
+        upd, miss = self._matrices()
+        worst, t = 0.0, upd
+        for _ in range(periods + 1):
+            worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(t)))))
+            t = t @ miss
+        return worst
+
+    def lost(self, state: SpeedObserverState) -> bool:
+        """The estimate is lost: more than ``max_predict_periods`` samples missing (held)."""
+        return state.missed > self.max_predict_periods
+
+    def start(self, encoder_count_unwrapped: int, omega_rad_s: float = 0.0, rejected: int = 0
+              ) -> SpeedObserverState:
+        """Initialised at a count: θ̂ in the middle of its interval, ω̂ given, d̂ = 0."""
+        count = int(encoder_count_unwrapped)
+        return SpeedObserverState(omega_rad_s, (count + 0.5) * self.resolution_rad, 0.0,
+                                  0.0, 0.0, 0.0, count, True, rejected)
 
     def initial_state(self) -> SpeedObserverState:
         """Not initialised: the first valid count sets θ̂ to the middle of its interval."""
@@ -158,19 +229,25 @@ class InstantaneousSpeedObserver:
         """One sample: the unwrapped count now, the torque that acted over the last period.
 
         valid=False (no encoder sample this tick): predict with the latched error and keep
-        the last count. Returns (state, ω̂ in rad/s).
+        the last count, for at most ``max_predict_periods``; then hold (lost). The first
+        sample after a lost stretch restarts the observer at its count with ω̂ held
+        (module docstring, "Missing samples"). Returns (state, ω̂ in rad/s).
         """
         if not valid:
             if not state.initialised:
                 return state, 0.0
+            missed = state.missed + 1
+            if missed > self.max_predict_periods:
+                return state._replace(missed=missed), state.omega      # lost: held
             s = self.advance(state, torque_nm, None)
             return s, s.omega
         count = int(encoder_count_unwrapped)
         q = self.resolution_rad
         if not state.initialised:
-            s = SpeedObserverState(0.0, (count + 0.5) * q, 0.0, 0.0, 0.0, 0.0, count, True,
-                                   state.rejected)
-            return s, 0.0
+            return self.start(count, 0.0, state.rejected), 0.0
+        if state.missed > self.max_predict_periods:
+            s = self.start(count, state.omega, state.rejected)
+            return s, s.omega
         a00, a02, a10, a12, b0, b1 = self._a
         u = torque_nm if math.isfinite(torque_nm) else 0.0
         theta_p = a10 * state.omega + state.theta + a12 * state.d + b1 * u
@@ -191,12 +268,15 @@ class InstantaneousSpeedObserver:
         """The observer law (B.8) for one step, with the update decision made by the caller.
 
         theta_meas_rad: the measured angle y[n] (update: ε_y = y − C_d x⁻, latched), or None
-        (feed back the predicted error (B.6), or nothing if latched_error is False).
+        (feed back the predicted error (B.6), or nothing if latched_error is False): a
+        sample missing, counted in ``missed``.
         """
-        return self._advance(state, torque_nm, theta_meas_rad, state.last_count)
+        return self._advance(state, torque_nm, theta_meas_rad, state.last_count,
+                             0 if theta_meas_rad is not None else state.missed + 1)
 
     def _advance(self, state: SpeedObserverState, torque_nm: float,
-                 theta_meas_rad: float | None, last_count: int) -> SpeedObserverState:
+                 theta_meas_rad: float | None, last_count: int, missed: int = 0
+                 ) -> SpeedObserverState:
         a00, a02, a10, a12, b0, b1 = self._a
         l0, l1, l2 = self._l
         rejected = state.rejected
@@ -219,4 +299,4 @@ class InstantaneousSpeedObserver:
             eps = 0.0                                           # (B.3): no feedback
             zw = zt = zd = 0.0
         return SpeedObserverState(w_p + l0 * eps, th_p + l1 * eps, d + l2 * eps,
-                                  zw, zt, zd, last_count, state.initialised, rejected)
+                                  zw, zt, zd, last_count, state.initialised, rejected, missed)
