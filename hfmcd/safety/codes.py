@@ -21,7 +21,8 @@ class Action(IntEnum):
     WARN       listed in ``active_faults``; no effect on torque
     DERATE     DEGRADED: the assist scale is capped below 1
     SAFE_STOP  the assist ramps to zero, motors damp, then STANDBY (or FAULT when
-               the interlock latches)
+               the interlock latches); an ``immediate`` row skips the ramp: torque
+               zero and motors damping in the period it trips
     FAULT      torque zero at once, motors disabled, latched until reset
     ESTOP      as FAULT, for an immediate hazard to the rider (tip-over zone)
     ========== ===================================================================
@@ -96,6 +97,7 @@ class FaultCode(IntEnum):
     TORQUE_LIMITED = 0x51
     INPUT_INVALID = 0x52
     RIM_NOT_NEUTRAL = 0x53
+    ESTIMATE_IMPLAUSIBLE = 0x54
 
 
 FAULT_CODE_BITS = 8  # width of DaemonStatus_FaultCode

@@ -47,6 +47,11 @@ class SafetyConfig:
     rim_disagree_s: float = 0.5
     rim_loss_scale: float = 0.5             # SENSORLESS assist scale without a rim check
     rim_neutral_nm: float = 3.0             # |rim torque| allowed when the assist engages
+    # estimates no chair can have (an estimator fault): docs/safety.md argues each figure
+    implausible_torque_nm: float = 500.0    # |rider torque estimate| per wheel; the sum: twice
+    implausible_speed_m_s: float = 12.0     # |v̂|: 40 rad/s wheel rate at r = 0.30 m
+    implausible_pitch_rad: float = 0.5 * math.pi    # |φ̂|: the chair on its back
+    implausible_pitch_rate_rad_s: float = 10.0      # |φ̇|: 2.5 x a fall from balance to the ground
     # loop timing
     overrun_stop_count: int = 5             # consecutive overruns: controlled stop
     overrun_fault_count: int = 20           # consecutive overruns: latched fault
@@ -130,6 +135,13 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "rim_disagree_s": (0.05, 5.0, "s"),
     "rim_loss_scale": (0.0, 1.0, ""),
     "rim_neutral_nm": (0.5, 20.0, "N·m"),
+    # each lower end is the upper end of the interlock the bound must stay above (the rim
+    # sensor's full scale and rim_disagree_nm; overspeed_m_s; tip_pitch_rad and
+    # tip_pitch_rate_rad_s), so that no legitimate limit is ever preempted by this row
+    "implausible_torque_nm": (100.0, 10000.0, "N·m"),
+    "implausible_speed_m_s": (15.0 * KMH, 50.0, "m/s"),
+    "implausible_pitch_rad": (0.6, math.pi, "rad"),
+    "implausible_pitch_rate_rad_s": (10.0, 100.0, "rad/s"),
     "overrun_stop_count": (1, 1000, "periods"),
     "overrun_fault_count": (2, 10000, "periods"),
     "bus_passive_scale": (0.0, 1.0, ""),

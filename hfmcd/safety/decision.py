@@ -28,8 +28,9 @@ class SafetyDecision(NamedTuple):
     limiter, which the core applies last: 1 in ACTIVE, the lowest derate in DEGRADED
     (rising again at most 1/scale_rise_s per second), ramping to 0 in SAFE_STOP, 0 in
     STANDBY, FAULT and ESTOP. ``motor_mode`` goes into both torque commands: TORQUE in
-    ACTIVE and DEGRADED, in SAFE_STOP TORQUE while the assist ramps out and then DAMPING,
-    DISABLED in STANDBY, FAULT and ESTOP, and
+    ACTIVE and DEGRADED, in SAFE_STOP TORQUE while the assist ramps out and then DAMPING
+    (DAMPING at once, scale 0, while an ``immediate`` row such as ESTIMATE_IMPLAUSIBLE is
+    active), DISABLED in STANDBY, FAULT and ESTOP, and
     CLEAR_FAULT on the periods after an accepted reset (``requests_clear_fault``).
     ``active_faults`` lists every active interlock, most severe first; ``fault_code`` is
     the first one's code (or the cause of a stop still running), for DaemonStatus.

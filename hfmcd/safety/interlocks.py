@@ -56,6 +56,10 @@ class Interlock:
     when True, proves each of them clear on the strict side — and so on both, since the
     strict side is the harder one to be clear on — so the framework may skip their
     detectors (a speed-up only: it must never be True where a detector would trip).
+    ``immediate`` makes a SAFE_STOP skip its ramp while the row is active: the assist
+    scale is 0 and the motors damp from the period it trips, for causes that make the
+    controllers' output itself untrustworthy (the ramp would carry it out for
+    ``safe_stop_ramp_s``).
     """
 
     code: FaultCode
@@ -72,6 +76,7 @@ class Interlock:
     onset: str | None = None
     scale: Scale | None = None
     group: Group | None = None
+    immediate: bool = False
 
     def action_for(self, mode: AssistMode) -> Action:
         """The action this row asks for under the rider's assist mode."""
@@ -373,6 +378,47 @@ def detect_input_invalid(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str |
     return f"input invalid: inputs sum to {total!r} (a value is implausibly large)"
 
 
+def detect_estimate_implausible(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
+    """An estimate no chair can have: the estimator (or what fed it) has failed.
+
+    Each wheel's rider-torque estimate r̂_w (see :func:`detect_rim_disagree`) holds every
+    torque on that wheel but the motor's: the rider's, at most the rim sensor's full scale
+    of 100 N·m, and the ground's, at most μ·N·r = 1 × 1.2 kN × 0.3 m ≈ 350 N·m with the
+    whole chair and rider (120 kg) on that one wheel; the 30 N·m motor limit bounds what
+    model error of the motor's torque leaks in to a few N·m. ``implausible_torque_nm``
+    (500 N·m) lies above their sum, and the sum of both wheels is held to twice it (the
+    check that still runs when the caller has no per-wheel estimate). The speed v̂ is held
+    to ``implausible_speed_m_s`` (the encoder's own step bound, 40 rad/s, at r = 0.30 m),
+    the pitch φ̂ to ``implausible_pitch_rad`` (the chair on its back) and the pitch rate
+    φ̇ to ``implausible_pitch_rate_rad_s`` (a chair falling from balance onto its back
+    reaches about 4 rad/s, and the gyro's range is 2 rad/s).
+
+    One bound on both sides: nothing legitimate comes near it, so there is no band to
+    chatter in, and the framework's clear hold keeps the row until the estimates stayed
+    plausible for ``clear_hold_s``. NaN fails every ``<=`` and is named here too, though
+    INPUT_INVALID outranks it.
+    """
+    x = ev.x
+    t = cfg.implausible_torque_nm
+    est_l, est_r = x.rider_torque_est_l_nm, x.rider_torque_est_r_nm
+    if (-2.0 * t <= x.rider_torque_est_nm <= 2.0 * t
+            and (est_l is None or -t <= est_l <= t) and (est_r is None or -t <= est_r <= t)
+            and -cfg.implausible_speed_m_s <= x.speed_m_s <= cfg.implausible_speed_m_s
+            and -cfg.implausible_pitch_rad <= x.pitch_rad <= cfg.implausible_pitch_rad
+            and -cfg.implausible_pitch_rate_rad_s <= x.pitch_rate_rad_s <= cfg.implausible_pitch_rate_rad_s):
+        return None
+    for name, value, limit, unit in (
+            ("rider_torque_est_nm", x.rider_torque_est_nm, 2.0 * t, "N·m"),
+            ("rider_torque_est_l_nm", est_l, t, "N·m"),
+            ("rider_torque_est_r_nm", est_r, t, "N·m"),
+            ("speed_m_s", x.speed_m_s, cfg.implausible_speed_m_s, "m/s"),
+            ("pitch_rad", x.pitch_rad, cfg.implausible_pitch_rad, "rad"),
+            ("pitch_rate_rad_s", x.pitch_rate_rad_s, cfg.implausible_pitch_rate_rad_s, "rad/s")):
+        if value is not None and not -limit <= value <= limit:
+            return f"estimate implausible: {name} = {value:.4g} {unit} beyond ±{limit:.4g} {unit}: assist cut"
+    raise AssertionError("unreachable: a bound failed above")  # pragma: no cover
+
+
 def detect_torque_limited(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
     return "torque limiter clipped the command" if ev.x.torque_limited else None
 
@@ -520,6 +566,14 @@ def build_interlocks() -> tuple[Interlock, ...]:
                   clear="predicted pitch < {tip_clear_rad:g} rad and φ̇ < {tip_rate_clear_rad_s:g} rad/s",
                   onset="tip_onset_s"),
         *_node_rows(),
+        # after the node rows: a stale or rejected input is the root cause it may follow from
+        Interlock(FaultCode.ESTIMATE_IMPLAUSIBLE, "estimate implausible", detect_estimate_implausible,
+                  Action.SAFE_STOP,
+                  detection=("abs(r̂_w) > {implausible_torque_nm:g} N·m on a wheel or abs(d̂_rider) > "
+                             "{implausible_torque_sum_nm:g} N·m, abs(v̂) > {implausible_speed_m_s:g} m/s, "
+                             "abs(φ̂) > {implausible_pitch_rad:.4f} rad or abs(φ̇) > "
+                             "{implausible_pitch_rate_rad_s:g} rad/s, in one period"),
+                  clear="every estimate within its bound", immediate=True),
         Interlock(FaultCode.RIM_DISAGREE, "rim sensor implausible", detect_rim_disagree, Action.SAFE_STOP,
                   detection=("abs(τ_rim,l + τ_rim,r − d̂_rider) or, per wheel, abs(τ_rim,w − r̂_w) > "
                              "{rim_disagree_nm:g} N·m for {rim_disagree_s:g} s (both rims fresh)"),
@@ -599,6 +653,7 @@ def template_values(cfg: SafetyConfig) -> dict[str, float]:
         tip_clear_rad=round(cfg.tip_pitch_rad - cfg.tip_hysteresis_rad, 6),
         tip_rate_clear_rad_s=0.5 * cfg.tip_pitch_rate_rad_s,
         rim_disagree_clear_nm=0.5 * cfg.rim_disagree_nm,
+        implausible_torque_sum_nm=2.0 * cfg.implausible_torque_nm,
         voltage_low_clear_v=cfg.voltage_low_v + cfg.voltage_hysteresis_v,
         voltage_critical_clear_v=cfg.voltage_critical_v + cfg.voltage_hysteresis_v,
         temp_high_clear_c=cfg.temp_high_c - cfg.temp_hysteresis_c,

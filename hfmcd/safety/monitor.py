@@ -12,7 +12,8 @@ States (DESIGN.md section 6, ``SafetyState``)::
     STANDBY --all clear, standing still, mode != OFF for startup_s--> ACTIVE
     ACTIVE <--DERATE active / all DERATE rows clear for clear_hold_s--> DEGRADED
     ACTIVE, DEGRADED --SAFE_STOP--> SAFE_STOP --ramp done and standstill_s--> STANDBY
-                                              (--> FAULT when a latched row is active)
+                                              (--> FAULT when a latched row is active;
+                                               no ramp while an ``immediate`` row is active)
     any --FAULT--> FAULT; armed --ESTOP--> ESTOP
     FAULT, ESTOP --reset at standstill, latched causes gone--> STANDBY (CLEAR_FAULT sent)
 
@@ -102,6 +103,7 @@ class SafetyMonitor:
             for armed in (False, True) for m in AssistMode
         }
         self._detects = tuple(r.detect for r in interlocks)
+        self._immediate = frozenset(r.code for r in interlocks if r.immediate)
         self._idle_rows = (IDLE,) * len(interlocks)
         # rows sharing a group check (Interlock.group), and the rows checked alone
         groups: dict[object, list[int]] = {}
@@ -180,6 +182,9 @@ class SafetyMonitor:
             if new == SafetyState.SAFE_STOP:
                 scale = self._ramp_down(prev.assist_scale)
 
+        if new == SafetyState.SAFE_STOP and scale > 0.0 and self._cuts(active):
+            scale = 0.0   # an untrustworthy controller output is not ramped out: cut at once
+
         sending_clear = clear_left > 0
         clear_left = max(0, clear_left - 1)
         ready = blocking is None and still and grace_ticks == 0 and not sending_clear
@@ -229,6 +234,11 @@ class SafetyMonitor:
             state=new, assist_scale=scale, motor_mode=motor_mode, active_faults=tuple(active), reason=reason,
             transition=transition, requests_clear_fault=sending_clear, fault_code=fault_code)
         return next_state, decision
+
+    def _cuts(self, active: list[Fault]) -> bool:
+        """Whether an active row asks for its stop without the ramp (Interlock.immediate)."""
+        immediate = self._immediate
+        return any(f.code in immediate for f in active)
 
     def _ramp_down(self, scale: float) -> float:
         """SAFE_STOP ramp: down by dt/safe_stop_ramp_s a period; the 1e-9 snap absorbs the

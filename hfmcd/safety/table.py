@@ -29,6 +29,8 @@ def action_text(row: Interlock) -> str:
         text = "holds STANDBY (start-up only)"
         return text + ("; not in SENSORLESS" if row.sensorless_action == Action.NONE else "")
     text = one(row.action)
+    if row.immediate:
+        text += " without the ramp (torque 0, motors DAMPING at once)"
     if row.sensorless_action is not None:
         text = f"{text}; {one(row.sensorless_action)} in SENSORLESS"
     if row.always:

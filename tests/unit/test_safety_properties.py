@@ -28,6 +28,7 @@ EVENTS = {
     "downhill": healthy(speed_m_s=1.2, slope_rad=-0.1),
     "wheelie": healthy(pitch_rad=0.4),
     "stuck_rim": healthy(speed_m_s=0.5, rider_torque_est_nm=30.0),
+    "estimate_blown": healthy(rider_torque_est_nm=7.7e6, rider_torque_est_l_nm=3.85e6, rider_torque_est_r_nm=3.85e6),
     "low_battery": healthy(supply_voltage_v=21.0),
     "flat_battery": healthy(supply_voltage_v=19.0),
     "hot": healthy(motor_temp_c=(80.0, 30.0)),
