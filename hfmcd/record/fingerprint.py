@@ -66,31 +66,43 @@ def _feed(h: Any, obj: Any, seen: set[int], depth: int) -> None:
     elif callable(obj) or isinstance(obj, type) or type(obj).__name__ == "module":
         return
     elif id(obj) in seen:
-        h.update(b"r")              # shared (a block reused): its numbers are in already
+        h.update(b"r")              # a cycle back to an object on the current path
     else:
+        # ``seen`` is the path from the root, not every object met so far: a block or
+        # config shared between two places (the core's block cache reuses them) is hashed
+        # in each, so the hash depends on the numbers only, never on which objects happen
+        # to be shared
         seen.add(id(obj))
-        if isinstance(obj, Mapping):
-            items = sorted(obj.items(), key=lambda kv: repr(kv[0]))
-            h.update(b"{")
-            for k, v in items:
-                _feed(h, k, seen, depth + 1)
-                _feed(h, v, seen, depth + 1)
-            h.update(b"}")
-        elif isinstance(obj, (tuple, list)):
-            h.update(b"(")
-            for v in obj:
-                _feed(h, v, seen, depth + 1)
-            h.update(b")")
-        elif isinstance(obj, (set, frozenset)):
-            h.update(b"<")
-            for v in sorted(obj, key=repr):
-                _feed(h, v, seen, depth + 1)
-            h.update(b">")
-        else:
-            h.update(b"o" + type(obj).__qualname__.encode())
-            for name in sorted(_attributes(obj)):
-                h.update(b"." + name.encode())
-                _feed(h, getattr(obj, name), seen, depth + 1)
+        try:
+            _feed_container(h, obj, seen, depth)
+        finally:
+            seen.discard(id(obj))
+
+
+def _feed_container(h: Any, obj: Any, seen: set[int], depth: int) -> None:
+    """The containers and objects of :func:`_feed`, by value."""
+    if isinstance(obj, Mapping):
+        items = sorted(obj.items(), key=lambda kv: repr(kv[0]))
+        h.update(b"{")
+        for k, v in items:
+            _feed(h, k, seen, depth + 1)
+            _feed(h, v, seen, depth + 1)
+        h.update(b"}")
+    elif isinstance(obj, (tuple, list)):
+        h.update(b"(")
+        for v in obj:
+            _feed(h, v, seen, depth + 1)
+        h.update(b")")
+    elif isinstance(obj, (set, frozenset)):
+        h.update(b"<")
+        for v in sorted(obj, key=repr):
+            _feed(h, v, seen, depth + 1)
+        h.update(b">")
+    else:
+        h.update(b"o" + type(obj).__qualname__.encode())
+        for name in sorted(_attributes(obj)):
+            h.update(b"." + name.encode())
+            _feed(h, getattr(obj, name), seen, depth + 1)
 
 
 def _attributes(obj: Any) -> set[str]:

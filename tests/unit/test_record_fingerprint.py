@@ -33,6 +33,17 @@ def test_the_same_core_gives_the_same_hash_in_another_process() -> None:
     assert out.stdout.strip() == coefficients_sha256(CORE)
 
 
+def test_blocks_shared_through_the_cache_hash_as_fresh_ones() -> None:
+    # found by CI: a core built after another one reuses its blocks (the core's block
+    # cache), and a walk that skipped objects it had met before hashed the sharing, not
+    # the numbers; a core whose blocks are all fresh copies must hash the same
+    fresh = copy.deepcopy(CORE)
+    assert fresh.speed is not CORE.speed
+    assert coefficients_sha256(fresh) == coefficients_sha256(CORE)
+    from hfmcd.core import Core
+    assert coefficients_sha256(Core(CoreConfig())) == coefficients_sha256(CORE)
+
+
 def test_one_ulp_in_one_coefficient_changes_it() -> None:
     other = copy.deepcopy(CORE)
     a = list(other.speed._a)
