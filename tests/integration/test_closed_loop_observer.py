@@ -142,7 +142,7 @@ def test_ten_minutes_of_standstill_through_the_core(standstill) -> None:
       −0.62 m/s and +0.38 rad per rad/s (docs/estimation.md §5); the simulated bias walks
       2e-4 rad/s/√s, ≤ 15 mrad/s in 10 min at 3σ (9 mm/s, 0.33°);
     - no drift beyond that response: per minute, the mean of v̂ − v less the closed form of
-      the residual bias (true bias − the core's estimate, both sampled each second) is within
+      the residual bias (true bias − calibrated bias − the core's estimate, sampled each second) is within
       0.5 mm/s (a minute's mean of the velocity noise, σ ≈ 1.3 mm/s at 0.25 s correlation,
       is ~0.1 mm/s; the residual bias sampled once a second adds as much)."""
     import numpy as np
@@ -154,7 +154,9 @@ def test_ten_minutes_of_standstill_through_the_core(standstill) -> None:
     assert v.max() < 0.010 and phi.max() < math.radians(0.5)
     per_bias = ex.observer_bias_response(cfg)
     r = cfg.chair.wheel_radius_m
-    residual = rows[:, 7] - rows[:, 6]
+    # the core sees the gyro less its calibrated bias (the simulated chair's calibration,
+    # hfmcd.sim.truth), and estimates what is left of it
+    residual = rows[:, 7] - (cfg.correction.pitch_gyro_bias_rad_s + rows[:, 6])
     minute = lambda x: x[: len(x) // 60 * 60].reshape(-1, 60).mean(axis=1)     # noqa: E731
     drift = minute(rows[:, 4]) - r * per_bias[0] * minute(residual)
     assert np.abs(drift).max() < 5e-4
