@@ -5,7 +5,6 @@ it is starved or stopped, STOPPING=1 when the shutdown begins."""
 
 from __future__ import annotations
 
-import socket
 
 import pytest
 
@@ -19,28 +18,15 @@ PING_EVERY_TICKS = 250        # half of it at 2 ms periods
 
 
 @pytest.fixture
-def systemd(tmp_path):
-    """A bound AF_UNIX datagram socket, as systemd's notify socket, and a Notifier for it."""
-    path = str(tmp_path / "notify")
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(path)
-    sock.setblocking(False)
+def systemd(systemd_socket):
+    """systemd's notify socket (tests/conftest.py) and a Notifier for it."""
+    path, sock = systemd_socket
     notifier = Notifier.from_environment({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(WATCHDOG_USEC)})
     yield sock, notifier
     notifier.close()
-    sock.close()
 
 
-def received(sock: socket.socket) -> list[str]:
-    out = []
-    while True:
-        try:
-            out.append(sock.recv(4096).decode())
-        except BlockingIOError:
-            return out
-
-
-def test_ready_status_watchdog_and_stopping(tmp_path, systemd):
+def test_ready_status_watchdog_and_stopping(tmp_path, systemd, received):
     sock, notifier = systemd
     s = Served(tmp_path, "standstill", notifier=notifier)
     try:
@@ -91,7 +77,7 @@ def test_ready_status_watchdog_and_stopping(tmp_path, systemd):
     assert notifier.send_failures == 0
 
 
-def test_stopping_at_close_when_the_loop_never_shut_down(tmp_path, systemd):
+def test_stopping_at_close_when_the_loop_never_shut_down(tmp_path, systemd, received):
     sock, notifier = systemd
     s = Served(tmp_path, "standstill", notifier=notifier)
     s.step()
@@ -100,7 +86,7 @@ def test_stopping_at_close_when_the_loop_never_shut_down(tmp_path, systemd):
     assert received(sock) == ["STOPPING=1\nSTATUS=stopping: controlled stop, then exit"]
 
 
-def test_no_watchdog_without_watchdog_usec(tmp_path, systemd):
+def test_no_watchdog_without_watchdog_usec(tmp_path, systemd, received):
     sock, _ = systemd
     notifier = Notifier.from_environment({"NOTIFY_SOCKET": sock.getsockname()})
     s = Served(tmp_path, "standstill", notifier=notifier)
@@ -113,7 +99,7 @@ def test_no_watchdog_without_watchdog_usec(tmp_path, systemd):
         notifier.close()
 
 
-def test_notify_without_a_control_socket(tmp_path, systemd):
+def test_notify_without_a_control_socket(tmp_path, systemd, received):
     """``socket_path=None``: sd_notify only (``hfmcd run --sim`` from a shell, say)."""
     from hfmcd.params.tunables import TUNABLES
     from hfmcd.runtime.daemon import DaemonOptions, Session

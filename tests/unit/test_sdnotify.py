@@ -13,27 +13,7 @@ import pytest
 from hfmcd.runtime.systemd import Notifier, WatchdogPacer, watchdog_interval_ns
 
 
-@pytest.fixture
-def systemd_socket(tmp_path):
-    """A bound AF_UNIX datagram socket, as systemd's notify socket; yields (env value, sock)."""
-    path = str(tmp_path / "notify")
-    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    s.bind(path)
-    s.setblocking(False)
-    yield path, s
-    s.close()
-
-
-def received(sock: socket.socket) -> list[str]:
-    out = []
-    while True:
-        try:
-            out.append(sock.recv(4096).decode())
-        except BlockingIOError:
-            return out
-
-
-def test_ready_status_stopping_as_systemd_receives_them(systemd_socket):
+def test_ready_status_stopping_as_systemd_receives_them(systemd_socket, received):
     path, sock = systemd_socket
     n = Notifier.from_environment({"NOTIFY_SOCKET": path})
     assert n.enabled
@@ -47,7 +27,7 @@ def test_ready_status_stopping_as_systemd_receives_them(systemd_socket):
     n.close()
 
 
-def test_abstract_socket_address():
+def test_abstract_socket_address(received):
     name = f"hfmcd-test-{uuid.uuid4().hex}"
     s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     s.bind("\0" + name)
@@ -120,7 +100,7 @@ def test_pacer_rejects_nonsense():
             WatchdogPacer(*args)
 
 
-def test_loop_pings_at_the_fraction_of_watchdog_usec_and_stops_when_it_stalls(systemd_socket):
+def test_loop_pings_at_the_fraction_of_watchdog_usec_and_stops_when_it_stalls(systemd_socket, received):
     """A 500 Hz loop on a simulated clock: healthy for 1 s, then unhealthy (a stalled
     loop, consecutive overruns) for 1 s, then healthy again."""
     path, sock = systemd_socket
