@@ -5,7 +5,6 @@ it is starved or stopped, STOPPING=1 when the shutdown begins."""
 
 from __future__ import annotations
 
-
 import pytest
 
 from hfmcd.runtime.systemd import Notifier
