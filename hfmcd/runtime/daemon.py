@@ -38,8 +38,8 @@ from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
 from hfmcd.sim.scenarios import Scenario
-from hfmcd.sim.truth import simulated_calibration, with_simulated_calibration  # noqa: F401 (re-exported)
-from hfmcd.types import GRAVITY_M_S2, AssistMode, SafetyState
+from hfmcd.sim.truth import with_simulated_calibration
+from hfmcd.types import AssistMode, SafetyState
 
 log = logging.getLogger("hfmcd.daemon")
 

@@ -19,8 +19,9 @@ from hfmcd.params.mapping import core_config
 from hfmcd.params.schema import When
 from hfmcd.params.store import load_run_params
 from hfmcd.params.tunables import TUNABLES
-from hfmcd.runtime.daemon import DaemonOptions, Session, simulated_calibration
+from hfmcd.runtime.daemon import DaemonOptions, Session
 from hfmcd.sim.rider import HandsOff
+from hfmcd.sim.truth import simulated_calibration
 from hfmcd.types import AssistMode, MotorMode, SafetyState
 
 from test_service_support import level, pushing, served  # noqa: F401 - served is a fixture
