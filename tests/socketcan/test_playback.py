@@ -25,7 +25,7 @@ from pathlib import Path
 
 import can
 import pytest
-from vcan_tools import VCAN
+from vcan_tools import VCAN, calibrated
 
 from hfmcd.params.store import load_config_text
 from hfmcd.params.tunables import TUNABLES
@@ -69,7 +69,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _chair_log(tmp: Path) -> Path:
     """The simulated bus at 50 Hz (frames received and sent), as a candump log of vcan0."""
-    params = load_config_text(CONFIG, TUNABLES)
+    params = load_config_text(calibrated(CONFIG), TUNABLES)
     scen = Scenario("play-level", PLAY_S, Course((Segment(100.0),)),
                     PushStrokes(peak_nm=14.0, start_s=2.5, stop_s=8.0), seed=3)
     session = Session(DaemonOptions(params=params, record_dir=str(tmp / "source"), sim_scenario=scen,
@@ -122,7 +122,7 @@ def _wait_for_sync(bus: can.BusABC, sync_id: int, daemon: subprocess.Popen) -> N
 def test_playback_into_a_daemon_on_vcan_replays_to_the_same_safety_decisions(tmp_path):
     log = _chair_log(tmp_path)
     cfg = tmp_path / "hfmcd.yaml"
-    cfg.write_text(CONFIG)
+    cfg.write_text(calibrated(CONFIG))
     records = tmp_path / "records"
     codec = Codec.load()
     sync_id = codec.encode(Sync(0)).arbitration_id

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import pytest
 from daemon_tools import CAN_ERR_FLAG, START_DEADLINE_S, Capture, Process, hfmcd, scratch
-from vcan_tools import VCAN, cansend, e2e_crc
+from vcan_tools import VCAN, calibrated, cansend, e2e_crc
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.vcan_daemon]
 
@@ -139,7 +139,7 @@ def read_record(path: Path) -> tuple[dict, dict[str, list[tuple[int, dict]]]]:
 
 def test_fault_soak_on_vcan(tmp_path):
     config = tmp_path / "soak.yaml"
-    config.write_text(CONFIG)
+    config.write_text(calibrated(CONFIG))
     phases: dict[str, tuple[int, int]] = {}     # name -> (status tick before, after)
 
     with scratch(tmp_path) as work:

@@ -24,7 +24,7 @@ from pathlib import Path
 import cantools
 import pytest
 from daemon_tools import CAN_ERR_FLAG, Capture, Process, hfmcd, scratch
-from vcan_tools import DBC, VCAN
+from vcan_tools import DBC, VCAN, calibrated
 
 from hfmcd.protocol import Codec, MotorHealth, TorqueCommand, e2e_crc
 from hfmcd.types import MotorMode, MotorState, SafetyState
@@ -101,7 +101,7 @@ def test_daemon_and_simulated_chair_as_two_processes_on_vcan(tmp_path):
     (status_id,) = ids("DaemonStatus")
     (sync_id,) = ids("SYNC")
     config = tmp_path / "hfmcd-50hz.yaml"
-    config.write_text(CONFIG)
+    config.write_text(calibrated(CONFIG))
 
     with scratch(tmp_path) as work:
         daemon, sim, capture = run_both(work, config, health_ids)

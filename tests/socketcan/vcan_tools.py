@@ -27,6 +27,22 @@ PROBE_ID = 0x7FF         # not in the protocol: shows candump is listening
 LOG_LINE = re.compile(r"^\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)$")
 
 
+def calibrated(config: str) -> str:
+    """``config`` (YAML text) with the simulated chair's calibration added, as `hfmcd
+    calibrate` would have saved it on that chair: the daemon on a bus withholds the assist
+    from an uncalibrated chair (docs/commissioning.md), and `hfmcd sim` is the default
+    simulated chair, whose sensors' truth is known."""
+    import yaml
+
+    from hfmcd.sim.truth import simulated_calibration
+
+    tree: dict = {}
+    for name, value in simulated_calibration().items():
+        group, key = name.split(".")
+        tree.setdefault(group, {})[key] = value
+    return config + yaml.safe_dump(tree, default_flow_style=False)
+
+
 def cansend(frame: str) -> None:
     """``cansend vcan0 ID#DATA`` (ID: 3 hex digits, or 8 for error/extended frames)."""
     subprocess.run(["cansend", VCAN, frame], check=True, timeout=DEADLINE_S)
