@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from hfmcd.control import (
     FeedforwardAssist,
@@ -77,6 +77,7 @@ from hfmcd.estimation import (
     SpeedObserverConfig,
     counts_to_rad,
 )
+from hfmcd.estimation.encoder import EncoderUnwrapperState
 from hfmcd.estimation.sensor_correction import SensorCorrection
 from hfmcd.safety import SafetyConfig, SafetyDecision, SafetyInputs, SafetyMonitor, advance_staleness
 from hfmcd.safety.inputs import NEVER_SEEN
@@ -202,8 +203,8 @@ class TickOutput(NamedTuple):
 class CoreState(NamedTuple):
     """The core's whole memory: a plain value (tuples of floats and ints)."""
 
-    enc_l: tuple
-    enc_r: tuple
+    enc_l: EncoderUnwrapperState
+    enc_r: EncoderUnwrapperState
     speed_l: tuple
     speed_r: tuple
     gyro_bias: tuple
@@ -214,7 +215,7 @@ class CoreState(NamedTuple):
     situation: tuple
     feedforward: tuple
     attenuation: tuple
-    lateral: tuple
+    lateral: Any                  # LateralForceState or LateralPositionState, by configuration
     sensorless_l: tuple
     sensorless_r: tuple
     onehand: tuple

@@ -20,7 +20,7 @@ import importlib  # noqa: E402
 import sys  # noqa: E402
 from collections.abc import Sequence
 
-from hfmcd import __version__
+from hfmcd import BUILD, __version__
 from hfmcd.errors import ConfigError, HfmcdError, ParameterError
 
 EXIT_OK = 0
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hfmcd", description="Human-friendly motion control daemon for a power-assist wheelchair."
     )
-    parser.add_argument("--version", action="version", version=f"hfmcd {__version__}")
+    parser.add_argument("--version", action="version", version=f"hfmcd {__version__} (core: {BUILD})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name in SUBCOMMANDS.items():
         try:

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from hfmcd.control.discrete import METHODS, DiscreteTF
 from hfmcd.control.metrics import robust_stability, stability_bound
@@ -191,7 +191,7 @@ class SensorlessAssistConfig:
         """
         J_n = chair.J_theta / 2.0
         B_n = chair.B_theta / 2.0
-        base = dict(
+        base: dict[str, Any] = dict(
             J_M=1.5 / DEFAULT_J_N * J_n,
             B_M=0.16 / DEFAULT_B_N * B_n,
             A=10.0 / DEFAULT_B_N * B_n,

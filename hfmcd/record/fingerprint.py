@@ -108,6 +108,8 @@ def _feed_container(h: Any, obj: Any, seen: set[int], depth: int) -> None:
 def _attributes(obj: Any) -> set[str]:
     names = set(getattr(obj, "__dict__", {}))
     for cls in type(obj).__mro__:
+        # a mypyc-compiled class keeps its attributes in C slots listed here
+        names.update(cls.__dict__.get("__mypyc_attrs__", ()))
         slots = cls.__dict__.get("__slots__", ())
         names.update((slots,) if isinstance(slots, str) else slots)
     return {n for n in names if hasattr(obj, n) and not n.startswith("__")}
@@ -120,17 +122,25 @@ def coefficients_sha256(core: object) -> str:
     return h.hexdigest()
 
 
+def _source(origin: str) -> Path:
+    """The ``.py`` a module was built from: itself, or beside its compiled extension
+    (``core.cpython-311-x86_64-linux-gnu.so`` → ``core.py``), so that the compiled and the
+    pure build of the same source hash alike."""
+    path = Path(origin)
+    return path if path.suffix == ".py" else path.with_name(path.name.split(".", 1)[0] + ".py")
+
+
 def code_sha256(packages: tuple[str, ...] = CORE_PACKAGES) -> str:
     """Hex SHA-256 of the source files of the pure core's modules, in name order."""
     h = hashlib.sha256()
     files: dict[str, Path] = {}
     for name in packages:
         mod = importlib.import_module(name)
-        files[name] = Path(mod.__file__ or "")
+        files[name] = _source(mod.__file__ or "")
         for info in pkgutil.walk_packages(getattr(mod, "__path__", []), prefix=name + "."):
             spec = info.module_finder.find_spec(info.name, None)  # type: ignore[call-arg]
-            if spec is not None and spec.origin and spec.origin.endswith(".py"):
-                files[info.name] = Path(spec.origin)
+            if spec is not None and spec.origin:
+                files[info.name] = _source(spec.origin)
     for name in sorted(files):
         h.update(name.encode() + b"\0")
         try:

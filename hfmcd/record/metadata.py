@@ -2,7 +2,8 @@
 
 MCAP metadata is a list of named string -> string maps. Every file of a record carries:
 
-* ``hfmcd``: ``version`` (hfmcd), ``python``, ``mcap`` (the mcap library's version);
+* ``hfmcd``: ``version`` (hfmcd), ``build`` (the core compiled or pure, hfmcd/accel.py),
+  ``python``, ``mcap`` (the mcap library's version);
 * ``dbc``: ``name``, ``text`` (the whole DBC file) and ``sha256`` (hex digest of its UTF-8
   text), so a record can always be decoded with the DBC that produced it;
 * ``params``: ``json``, the parameter set in force when the file was opened, as JSON with
@@ -27,7 +28,7 @@ from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from hfmcd import __version__
+from hfmcd import BUILD, __version__
 from hfmcd.errors import ParameterError
 
 
@@ -56,7 +57,8 @@ def standard_metadata(
     built core (``hfmcd.core.build_core(...)``) the run steps, fingerprinted.
     """
     meta: dict[str, dict[str, str]] = {
-        "hfmcd": {"version": __version__, "python": platform.python_version(), "mcap": _mcap_version()},
+        "hfmcd": {"version": __version__, "build": BUILD, "python": platform.python_version(),
+                  "mcap": _mcap_version()},
     }
     if dbc_text is not None:
         meta["dbc"] = {"name": dbc_name, "text": dbc_text, "sha256": dbc_sha256(dbc_text)}

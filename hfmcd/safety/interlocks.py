@@ -532,6 +532,13 @@ def _node_rows() -> list[Interlock]:
     return rows
 
 
+def _temp_high_scale_of(motor: int) -> Callable[[Evidence, SafetyConfig], float]:
+    def scale(ev: Evidence, cfg: SafetyConfig) -> float:
+        return temp_high_scale(ev, cfg, motor)
+
+    return scale
+
+
 def _temperature_rows(critical: bool) -> list[Interlock]:
     rows: list[Interlock] = []
     for m, node in enumerate(MOTORS):
@@ -545,7 +552,7 @@ def _temperature_rows(critical: bool) -> list[Interlock]:
                 FaultCode[f"{node.name}_TEMP_HIGH"], f"{node.name} temperature high", bind(detect_temp_high, m),
                 Action.DERATE, detection="temperature > {temp_high_c:g} °C; scale 1 → 0 linearly up to "
                                          "{temp_critical_c:g} °C",
-                clear="temperature <= {temp_high_clear_c:g} °C", scale=lambda ev, cfg, m=m: temp_high_scale(ev, cfg, m)))
+                clear="temperature <= {temp_high_clear_c:g} °C", scale=_temp_high_scale_of(m)))
     return rows
 
 

@@ -34,7 +34,7 @@ from hfmcd.safety.codes import ACTION_STATE, Action, FaultCode
 from hfmcd.safety.config import SafetyConfig
 from hfmcd.safety.decision import Fault, SafetyDecision
 from hfmcd.safety.inputs import SafetyInputs
-from hfmcd.safety.interlocks import INTERLOCKS, Evidence, Interlock, latches
+from hfmcd.safety.interlocks import INTERLOCKS, Evidence, Group, Interlock, latches
 from hfmcd.types import NODE_COUNT, AssistMode, MotorMode, NodeId, SafetyState
 
 ARMED = frozenset({SafetyState.ACTIVE, SafetyState.DEGRADED, SafetyState.SAFE_STOP})
@@ -106,7 +106,7 @@ class SafetyMonitor:
         self._immediate = frozenset(r.code for r in interlocks if r.immediate)
         self._idle_rows = (IDLE,) * len(interlocks)
         # rows sharing a group check (Interlock.group), and the rows checked alone
-        groups: dict[object, list[int]] = {}
+        groups: dict[Group, list[int]] = {}
         for i, r in enumerate(interlocks):
             if r.group is not None:
                 groups.setdefault(r.group, []).append(i)
@@ -201,7 +201,7 @@ class SafetyMonitor:
         if transition:
             escalated = new in (SafetyState.DEGRADED, SafetyState.SAFE_STOP, SafetyState.FAULT, SafetyState.ESTOP)
             cause = (active[0].code if active else prev.cause) if escalated else FaultCode.NONE
-        fault_code = active[0].code if active else (cause if new in (SafetyState.SAFE_STOP, *LATCHED_STATES)
+        fault_code = active[0].code if active else (cause if (new == SafetyState.SAFE_STOP or new in LATCHED_STATES)
                                                     else FaultCode.NONE)
 
         if note is not None:

@@ -253,7 +253,8 @@ class SimNode:
         self._last_counter[key] = n
         data = frame.data
         if f.corrupt_crc:
-            crc_byte = self.codec.layout(self.codec.message_name(frame.arbitration_id)).crc_byte
+            name = self.codec.message_name(frame.arbitration_id)    # known: it was just encoded
+            crc_byte = None if name is None else self.codec.layout(name).crc_byte
             if crc_byte is not None:
                 b = bytearray(data)
                 b[crc_byte] ^= 0x01      # any change of the CRC byte fails the check
@@ -581,7 +582,7 @@ class NodeRunner:
         self.sent = 0
         self.send_failures = 0
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker: threading.Thread | None = None    # (not `_thread`: mypyc names it `__thread`, a C keyword)
 
     def _send_all(self, frames: Iterable[Frame]) -> None:
         for frame in frames:
@@ -606,12 +607,12 @@ class NodeRunner:
     def start(self, duration_s: float | None = None) -> threading.Thread:
         """Run in a daemon thread; :meth:`stop` ends it."""
         self._stop.clear()
-        self._thread = threading.Thread(target=self.run, args=(duration_s,), name="sim-nodes", daemon=True)
-        self._thread.start()
-        return self._thread
+        self._worker = threading.Thread(target=self.run, args=(duration_s,), name="sim-nodes", daemon=True)
+        self._worker.start()
+        return self._worker
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
+        if self._worker is not None:
+            self._worker.join(timeout_s)
+            self._worker = None

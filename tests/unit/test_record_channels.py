@@ -8,6 +8,7 @@ import json
 import jsonschema
 import pytest
 
+import hfmcd
 from hfmcd.errors import ParameterError
 from hfmcd.record.channels import CHANNELS, can_frame_object
 from hfmcd.record.metadata import check_metadata, standard_metadata
@@ -72,6 +73,7 @@ def test_standard_metadata_holds_dbc_text_hash_params_and_version() -> None:
     assert meta["dbc"]["sha256"] == hashlib.sha256(b"VERSION \"1\"\n").hexdigest()
     assert json.loads(meta["params"]["json"]) == {"a": [1], "b": 2.5}
     assert meta["hfmcd"]["version"]
+    assert meta["hfmcd"]["build"] == hfmcd.BUILD
     assert check_metadata(meta) == meta
 
 

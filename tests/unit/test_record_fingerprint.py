@@ -3,14 +3,14 @@ changed by one ulp of one coefficient, and the sentences a replay prints."""
 
 from __future__ import annotations
 
-import copy
 import math
 import subprocess
 import sys
 from pathlib import Path
 
 import hfmcd
-from hfmcd.core import CoreConfig, build_core
+from hfmcd import core as core_module
+from hfmcd.core import Core, CoreConfig, build_core
 from hfmcd.record.fingerprint import (
     coefficients_sha256,
     code_sha256,
@@ -33,19 +33,29 @@ def test_the_same_core_gives_the_same_hash_in_another_process() -> None:
     assert out.stdout.strip() == coefficients_sha256(CORE)
 
 
+def _fresh_core() -> Core:
+    """A core whose blocks are all built anew, shared with no other core. (Not a deepcopy:
+    a compiled Core, hfmcd/accel.py, cannot be copied.) The block cache is emptied before
+    and after, so that no other test gets these blocks."""
+    core_module._make.cache_clear()
+    try:
+        return Core(CoreConfig())
+    finally:
+        core_module._make.cache_clear()
+
+
 def test_blocks_shared_through_the_cache_hash_as_fresh_ones() -> None:
     # found by CI: a core built after another one reuses its blocks (the core's block
     # cache), and a walk that skipped objects it had met before hashed the sharing, not
-    # the numbers; a core whose blocks are all fresh copies must hash the same
-    fresh = copy.deepcopy(CORE)
+    # the numbers; a core whose blocks are all fresh must hash the same
+    fresh = _fresh_core()
     assert fresh.speed is not CORE.speed
     assert coefficients_sha256(fresh) == coefficients_sha256(CORE)
-    from hfmcd.core import Core
     assert coefficients_sha256(Core(CoreConfig())) == coefficients_sha256(CORE)
 
 
 def test_one_ulp_in_one_coefficient_changes_it() -> None:
-    other = copy.deepcopy(CORE)
+    other = _fresh_core()
     a = list(other.speed._a)
     a[0] = math.nextafter(a[0], math.inf)
     other.speed._a = tuple(a)
