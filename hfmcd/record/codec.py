@@ -87,9 +87,14 @@ def jsonable(obj: Any) -> Any:
     raise TypeError(f"a {t.__name__} has no JSON form")
 
 
+# one encoder for every message: json.dumps with options other than its defaults builds a
+# new JSONEncoder per call (2 µs of a 10 µs message); the bytes are the same
+_ENCODE = json.JSONEncoder(allow_nan=False, separators=(",", ":"), ensure_ascii=False).encode
+
+
 def encode_json(obj: Any) -> bytes:
     """Encode one message as compact UTF-8 JSON (floats exact, non-finite as strings)."""
-    return json.dumps(jsonable(obj), allow_nan=False, separators=(",", ":"), ensure_ascii=False).encode()
+    return _ENCODE(jsonable(obj)).encode()
 
 
 def encode_plain_json(obj: Any) -> bytes:
@@ -97,7 +102,7 @@ def encode_plain_json(obj: Any) -> bytes:
     float, bool and None (a TickInput's tuple form, a CAN frame): lets :func:`json.dumps`
     do the walk, and falls back to :func:`encode_json` only for a non-finite float."""
     try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False).encode()
+        return _ENCODE(obj).encode()
     except ValueError:
         return encode_json(obj)
 
