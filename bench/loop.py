@@ -285,6 +285,17 @@ def use_bus(s: Session, interface: str) -> None:
     s.chair.port = open_bus(cfg, accept_ids=s.chair.nodes.rx_ids, clock_ns=s.clock.now_ns)
 
 
+class _StandIn:
+    """``inner`` with one method replaced (for objects whose methods cannot be set)."""
+
+    def __init__(self, inner: Any, attr: str, replacement: Callable[..., Any]) -> None:
+        self._inner = inner
+        setattr(self, attr, replacement)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
 def sim_run(seconds: float, record_dir: str | None, wrap: bool = False,
             profile: cProfile.Profile | None = None, interface: str = INPROC) -> dict[str, Any]:
     """One simulated-clock run of the tour: wall and CPU time (this process: the loop and
@@ -304,7 +315,13 @@ def sim_run(seconds: float, record_dir: str | None, wrap: bool = False,
                     return _f(*a, **k)
                 finally:
                     acc[_n] += time.perf_counter() - t
-            setattr(obj, attr, timed)
+            try:
+                setattr(obj, attr, timed)
+            except AttributeError:
+                # a compiled class's methods cannot be replaced (docs/performance.md): the
+                # loop's core is then timed through a stand-in that forwards the rest
+                assert obj is s.loop.core, name
+                s.loop.core = _StandIn(obj, attr, timed)
         # the chair's advance was bound into the loop before the wrap: rebind
         s.loop.between = s.chair.advance
     n = round(seconds * 500)

@@ -6,7 +6,8 @@ The chair's frames come from a simulated run at 50 Hz (virtual bus, in this proc
 written as a candump log of the whole bus (the nodes' frames and the daemon's SYNCs); the
 daemon is ``hfmcd run`` on vcan0 in a process of its own; the playback (``hfmcd play
 --sync``'s code, here in the test's process) answers each of the daemon's SYNCs with the
-recorded answers to a SYNC of the same cycle, as the nodes would. Timed playback cannot do
+recorded answers to a SYNC of the same cycle, as the nodes would, so the test holds in the
+emulated VM too (it runs in `.ci/run`'s VM tier; not marked vcan_daemon). Timed playback cannot do
 this in the VM: Python there runs several times slower (DESIGN.md section 9), the daemon
 overruns its 20 ms periods now and then, skips the missed deadlines, and a chair played by
 the clock is out of step for good after the first (measured: 4 of 651 periods with every
@@ -118,7 +119,6 @@ def _wait_for_sync(bus: can.BusABC, sync_id: int, daemon: subprocess.Popen) -> N
     raise AssertionError(f"no SYNC from hfmcd run within {START_DEADLINE_S} s")
 
 
-@pytest.mark.vcan_daemon
 def test_playback_into_a_daemon_on_vcan_replays_to_the_same_safety_decisions(tmp_path):
     log = _chair_log(tmp_path)
     cfg = tmp_path / "hfmcd.yaml"
