@@ -358,7 +358,7 @@ def group_of(filename: str) -> str:
 
 def bench_sim(seconds: float, rounds: int, tmp: Path) -> None:
     print(f"\n3. Simulated clock, tour at 500 Hz, first {seconds:g} s of chair time, {rounds} interleaved "
-          "rounds per case (the tour ESTOPs at 13 s, see tests/integration/test_daemon_scenarios.py)")
+          "rounds per case")
     cases = [("virtual", None), (INPROC, None), ("virtual", "on"), (INPROC, "on")]
     runs: dict[tuple[str, str | None], list[dict[str, Any]]] = defaultdict(list)
     for r in range(rounds):
