@@ -29,18 +29,14 @@ LOG_LINE = re.compile(r"^\((\d+\.\d+)\) (\S+) ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)$")
 
 def calibrated(config: str) -> str:
     """``config`` (YAML text) with the simulated chair's calibration added, as `hfmcd
-    calibrate` would have saved it on that chair: the daemon on a bus withholds the assist
-    from an uncalibrated chair (docs/commissioning.md), and `hfmcd sim` is the default
-    simulated chair, whose sensors' truth is known."""
-    import yaml
+    calibrate` and `param save` would have left it on that chair: the daemon on a bus
+    withholds the assist from an uncalibrated chair (docs/commissioning.md), and `hfmcd sim`
+    is the default simulated chair, whose sensors' truth is known."""
+    from hfmcd.params.store import dump_config, load_config_text
+    from hfmcd.params.tunables import TUNABLES
+    from hfmcd.sim.truth import with_simulated_calibration
 
-    from hfmcd.sim.truth import simulated_calibration
-
-    tree: dict = {}
-    for name, value in simulated_calibration().items():
-        group, key = name.split(".")
-        tree.setdefault(group, {})[key] = value
-    return config + yaml.safe_dump(tree, default_flow_style=False)
+    return dump_config(with_simulated_calibration(load_config_text(config, TUNABLES)))
 
 
 def cansend(frame: str) -> None:
