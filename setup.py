@@ -2,7 +2,7 @@
 
 The pure core (estimation, control, safety; ``hfmcd.core``) is plain, fully typed Python
 with no I/O, the kind of code mypyc compiles to C extension modules that run the same
-operations on the same IEEE-754 doubles about twice as fast (docs/performance.md). So the
+operations on the same IEEE-754 doubles faster (core.step 1.3–1.7×, docs/performance.md). So the
 build compiles those modules where it can and falls back to the pure-Python modules where
 it cannot (no C compiler, no Python headers), as PyYAML does with its C extension:
 
@@ -27,9 +27,9 @@ from setuptools.command.build_ext import build_ext
 ROOT = Path(__file__).resolve().parent
 MANIFEST = Path("hfmcd") / "_compiled.json"
 # the modules the loop runs every period: the pure core, and the simulated chair's physics
+# (its nodes, sensors and riders validate their settings by name: left as Python, like
+# NOT_COMPILED below)
 COMPILED_PACKAGES = ("hfmcd/estimation", "hfmcd/control", "hfmcd/safety")
-# (the simulated chair's nodes, sensors and riders validate their settings by name too:
-# left as Python, like NOT_COMPILED below)
 COMPILED_FILES = ("hfmcd/core.py", "hfmcd/sim/closedloop.py", "hfmcd/sim/plant.py", "hfmcd/sim/scenarios.py",
                   "hfmcd/sim/simulation.py")
 
@@ -58,7 +58,7 @@ class OptionalBuildExt(build_ext):
     """build_ext that leaves a pure-Python install behind instead of failing."""
 
     def run(self) -> None:
-        (ROOT / MANIFEST).unlink(missing_ok=True)
+        # (the artefacts of an earlier build are gone already: remove_compiled, below)
         try:
             super().run()
         except Exception as exc:  # a compiler error is any of distutils' errors
@@ -76,7 +76,7 @@ class OptionalBuildExt(build_ext):
         for path in self.get_outputs():
             Path(path).unlink(missing_ok=True)
         print(f"hfmcd build: compiling the core failed ({type(exc).__name__}: {exc}); installing the "
-              "pure-Python core (same results, about half the speed; docs/performance.md)", file=sys.stderr)
+              "pure-Python core (same results, slower; docs/performance.md)", file=sys.stderr)
 
 
 def remove_compiled() -> None:
@@ -96,7 +96,7 @@ BUILDS = {"build", "build_ext", "bdist_wheel", "editable_wheel", "develop", "ins
 building = bool(BUILDS & set(sys.argv[1:]))
 if building:
     remove_compiled()
-if os.environ.get("HFMCD_COMPILE", "1") != "0" and building:
+if building and os.environ.get("HFMCD_COMPILE", "1") != "0":
     try:
         from mypyc.build import mypycify
     except ImportError:
