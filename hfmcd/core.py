@@ -78,6 +78,8 @@ from hfmcd.estimation import (
     counts_to_rad,
 )
 from hfmcd.estimation.encoder import EncoderUnwrapperState
+from hfmcd.estimation.gyro_check import GyroCheck, GyroCheckConfig
+from hfmcd.estimation.rim_witness import RimWitness, RimWitnessConfig
 from hfmcd.estimation.sensor_correction import SensorCorrection
 from hfmcd.safety import SafetyConfig, SafetyDecision, SafetyInputs, SafetyMonitor, advance_staleness
 from hfmcd.safety.inputs import NEVER_SEEN
@@ -98,6 +100,16 @@ LATERAL_TYPES = ("none", "force", "position")
 #: reaches ~15 rad/s, and a hub motor's count also moves with the pitch rate (< 3 rad/s
 #: below the tip-over trip): 40 rad/s keeps a margin of 2 over all of them together.
 MAX_WHEEL_RATE_RAD_S = 40.0
+#: Pitch above its own slow mean (the classifier's φ̄, which follows the ground) that shows
+#: the casters lifting, or the ground's slope changing under them (rad): the wheels'
+#: observers then carry the body's reaction, and the rim witness does not judge.
+CASTER_LIFT_RAD = 0.01
+#: Within this of the balance point φ0 the casters carry almost nothing and the body pitches
+#: at the least torque: the wheels' observers hold its reaction, and the rim witness does not judge.
+NEAR_BALANCE_RAD = 0.05
+#: Gain of the descent brake, per wheel (N·m per m/s over the descent speed): 0.1 m/s over it
+#: brakes with 6 N·m a wheel, and the 30 N·m limit at 0.5 m/s over, which holds 150 kg on 0.14 rad.
+DESCENT_GAIN_NM_S_M = 60.0
 _ATTENUATED = frozenset({AssistMode.CONVENTIONAL, AssistMode.ONE_HAND})  # modes running fig. 4.5
 #: The STANDBY reason while an assist is asked for on a chair without a calibration.
 NOT_CALIBRATED_REASON = ("not calibrated: assist withheld; run `hfmcd calibrate` (chair at rest, "
@@ -185,6 +197,8 @@ class Contributions(NamedTuple):
     tipover_factor: float = 1.0   # α/α_max of (4.7) applied to the assist terms
     requested_l_nm: float = 0.0   # sum, before scale and limits
     requested_r_nm: float = 0.0
+    protect_nm: float = 0.0       # the tip-over counter-torque per wheel, after the limits
+    descent_nm: float = 0.0       # the descent brake per wheel (part of requested_*)
 
 
 class TickOutput(NamedTuple):
@@ -227,6 +241,8 @@ class CoreState(NamedTuple):
     last_lateral_nm: float
     last_limited: bool
     mode: AssistMode          # the mode whose controller states are live
+    witness: tuple            # the rim witness (mass estimate, disagreement sums)
+    gyro_check: tuple         # the last plausible gyro reading
 
 
 class Core:
@@ -241,6 +257,7 @@ class Core:
         self.correction = None if c.correction.identity else c.correction
         self.calibrated = c.calibrated
         self.counts_per_rev = chair.encoder_counts_per_rev
+        self._phi0 = chair.phi0_rad
         # the most a wheel turns in one period against the frame: MAX_WHEEL_RATE_RAD_S
         self.unwrap = EncoderUnwrapper(max_step_counts=max(
             1.0, MAX_WHEEL_RATE_RAD_S * c.dt * chair.encoder_counts_per_rev / (2.0 * math.pi)))
@@ -253,6 +270,8 @@ class Core:
             poles_rad_s=(-20.0 * slow, -30.0 * slow, -40.0 * slow))
         with _block("speed observer (appendix B)"):
             self.speed = _make(InstantaneousSpeedObserver, spd)
+        with _block("gyro plausibility"):
+            self.gyro_check = _make(GyroCheck, GyroCheckConfig(dt=c.dt))
         with _block("gyro bias estimator"):
             self.gyro_bias = _make(GyroBiasEstimator, c.gyro_bias or GyroBiasConfig(dt=c.dt))
         with _block("operational state observer (ch. 3)"):
@@ -281,7 +300,12 @@ class Core:
         with _block("one-hand propulsion (ch. 6)"):
             self.onehand = _make(OneHandPropulsion, c.onehand or OneHandConfig(dt=c.dt))
         with _block("safety monitor"):
-            self.safety = _make(SafetyMonitor, c.safety or SafetyConfig(dt_s=c.dt))
+            self.safety = _make(SafetyMonitor, c.safety or SafetyConfig(dt_s=c.dt, balance_pitch_rad=chair.phi0_rad))
+        with _block("rim witness"):
+            sc = self.safety.config
+            self.witness = _make(RimWitness, RimWitnessConfig(
+                dt=c.dt, wheel_radius_m=chair.wheel_radius_m, cutoff_rad_s=sens.dob_cutoff_rad_s,
+                tol_nm=sc.rim_disagree_nm, tol_rel=sc.rim_disagree_rel, budget_nm_s=sc.rim_disagree_budget_nm_s))
         with _block("torque limiter"):
             self.limiter = _make(TorqueLimiter, c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
         # gravity torque on both wheels per unit sin(slope): M_g of (5.16) for two wheels
@@ -306,7 +330,8 @@ class Core:
             limiter=self.limiter.initial_state(),
             ticks_since_valid=(NEVER_SEEN,) * NODE_COUNT,
             last_torque_l_nm=0.0, last_torque_r_nm=0.0, last_lateral_nm=0.0,
-            last_limited=False, mode=AssistMode.OFF,
+            last_limited=False, mode=AssistMode.OFF, witness=self.witness.initial_state(),
+            gyro_check=self.gyro_check.initial_state(),
         )
 
     def _reset_controllers(self, s: CoreState, theta_dot: float, omega_l: float, omega_r: float,
@@ -328,6 +353,20 @@ class Core:
             sensorless_r=self.sensorless.initial_state(omega_r),
             onehand=self.onehand.initial_state(),
         )
+
+    def _descent_brake(self, v: float, slope: float) -> float:
+        """Braking torque per wheel while the chair rolls down a slope faster than the
+        descent speed (SafetyConfig.descent_speed_m_s): −K (|v| − v_d) against the motion, so
+        a rider who lets go on a ramp is held at walking pace instead of being stopped by the
+        downhill interlock. A braking torque, which no derate withdraws."""
+        sc = self.safety.config
+        if abs(slope) < sc.downhill_slope_rad or v * slope >= 0.0:
+            return 0.0
+        excess = abs(v) - sc.descent_speed_m_s
+        if excess <= 0.0:
+            return 0.0
+        brake = min(DESCENT_GAIN_NM_S_M * excess, self.config.max_torque_nm)
+        return -brake if v > 0.0 else brake
 
     def _dob_step(self, dob: tuple, speed: tuple, torque_nm: float, omega_rad_s: float
                   ) -> tuple[tuple, float]:
@@ -357,6 +396,9 @@ class Core:
         tq_r = t.motor_torque_r_nm if mot_r else s.last_torque_r_nm
         rim_l = t.rim_torque_l_nm if valid[NodeId.RIM_L] else 0.0
         rim_r = t.rim_torque_r_nm if valid[NodeId.RIM_R] else 0.0
+        # what the observers take as the rims' known torque: not a value the witness doubts
+        # (a lie must not reach the witness through the observers' model)
+        mod_l, mod_r = self.witness.model_input(s.witness, rim_l, rim_r) if rims_ok else (rim_l, rim_r)
 
         # 1. estimation ----------------------------------------------------------------
         enc_l, enc_r = s.enc_l, s.enc_r
@@ -366,23 +408,27 @@ class Core:
         if mot_r:
             enc_r, _ = self.unwrap.step(enc_r, t.encoder_count_r, since[NodeId.MOTOR_R] + 1)
         n_l, n_r = enc_l.unwrapped, enc_r.unwrapped
-        speed_l, w_enc_l = self.speed.step(s.speed_l, n_l, tq_l + rim_l, valid=mot_l)
-        speed_r, w_enc_r = self.speed.step(s.speed_r, n_r, tq_r + rim_r, valid=mot_r)
+        speed_l, w_enc_l = self.speed.step(s.speed_l, n_l, tq_l + mod_l, valid=mot_l)
+        speed_r, w_enc_r = self.speed.step(s.speed_r, n_r, tq_r + mod_r, valid=mot_r)
         th_l = counts_to_rad(n_l, self.counts_per_rev)
         th_r = counts_to_rad(n_r, self.counts_per_rev)
         y_theta = 0.5 * (th_l + th_r)
         enc_ok = mot_l and mot_r and enc_l.initialised and enc_r.initialised
 
         # the observer has no bias state (3.9): take the standstill-measured bias off the gyro
-        bias_state, bias = self.gyro_bias.step(s.gyro_bias, n_l, n_r, t.pitch_rate_rad_s, imu_ok and enc_ok)
-        gyro = t.pitch_rate_rad_s - bias
+        # a pitch rate the encoders do not see is a glitch: the observer runs without it
+        # (hfmcd.estimation.gyro_check; last period's encoder rates)
+        gcheck, gyro_ok, gyro_raw = self.gyro_check.step(
+            s.gyro_check, t.pitch_rate_rad_s, 0.5 * (s.speed_l[0] + s.speed_r[0]), imu_ok)
+        bias_state, bias = self.gyro_bias.step(s.gyro_bias, n_l, n_r, gyro_raw, gyro_ok and enc_ok)
+        gyro = gyro_raw - bias
         obs = s.observer
         started = s.observer_started
         if not started and enc_ok:
             # start at the first encoder reading, so θ̂ does not have to slew to it
             obs = self.observer.initial_state(theta0=y_theta)
             started = True
-        u_theta = self.observer.input_torque(tq_l, tq_r, rim_l, rim_r, rims_ok)
+        u_theta = self.observer.input_torque(tq_l, tq_r, mod_l, mod_r, rims_ok)
         obs, est = self.observer.step(
             obs, u_theta, y_theta, gyro, t.accel_x_m_s2,
             valid_encoder=enc_ok, valid_gyro=imu_ok, valid_accel=imu_ok)
@@ -391,10 +437,22 @@ class Core:
         om_r = w_enc_r - phi_dot
         dob_l, d_l = self._dob_step(s.dob_l, speed_l, tq_l, om_l)
         dob_r, d_r = self._dob_step(s.dob_r, speed_r, tq_r, om_r)
-        sit_state, situation = self.situation.step(s.situation, est)
+        # the slope test with the chair's mass as the rim witness learned it (last period's)
+        sit_state, situation = self.situation.step(s.situation, est, s.witness.mass_kg,
+                                                   self.witness.mass_confidence(s.witness))
         slope = sit_state.slope_rad
-        gravity_slope_nm = self._gravity_nm * math.sin(slope)
-        rider_est = d_l + d_r + gravity_slope_nm
+        sin_slope = math.sin(slope)
+        half_gravity = 0.5 * self._gravity_nm * sin_slope
+        # the rims' witness: each wheel's observer plus half the slope's gravity ((5.16)-(5.17))
+        # with the chair's estimated mass; the assist acts on what the two agree on
+        casters_up = (situation == Situation.WHEELIE
+                      or abs(est.phi_rad - sit_state.pitch_f_rad) > CASTER_LIFT_RAD
+                      or est.phi_rad > self._phi0 - NEAR_BALANCE_RAD)
+        wit_state, wit = self.witness.step(s.witness, rim_l, rim_r, d_l + half_gravity, d_r + half_gravity,
+                                           om_l, om_r, sin_slope, phi_dot, rims_ok, casters_up)
+        rider_est = d_l + d_r + 2.0 * half_gravity      # the nominal estimate, (5.17)
+        if rims_ok:
+            rim_l, rim_r = wit.assist_l_nm, wit.assist_r_nm
         heading = self.r * (th_r - th_l) / self.track
 
         # 2. control -------------------------------------------------------------------
@@ -416,6 +474,11 @@ class Core:
                     s = s._replace(attenuation=self.attenuation.initial_state(est.theta_dot_rad_s))
         tip = self.tipover.assist_ratio(est.phi_rad, phi_dot)
         tip_factor = (tip.alpha / self.tipover.config.alpha_max) if self.config.tipover_enabled else 1.0
+        protect = 0.0
+        if self.config.tipover_enabled and mode != AssistMode.OFF:
+            if situation == Situation.WHEELIE:
+                tip_factor = 0.0         # a wheelie: the assist is withheld, not held up
+            protect = 0.5 * self.tipover.protective_torque(est.phi_rad, phi_dot, est.velocity_m_s)
 
         ff_state, att_state, lat_state = s.feedforward, s.attenuation, s.lateral
         sl_l, sl_r, oh_state = s.sensorless_l, s.sensorless_r, s.onehand
@@ -447,8 +510,9 @@ class Core:
                 lat_state, lat = self.lateral.step(s.lateral, rim_r - rim_l, rate_diff, heading)
             la_l, la_r = lat.torque_l_nm, lat.torque_r_nm
 
-        req_l = ff_l + sl_tl + oh_l + at_l + la_l
-        req_r = ff_r + sl_tr + oh_r + at_r + la_r
+        descent = self._descent_brake(est.velocity_m_s, slope) if mode != AssistMode.OFF else 0.0
+        req_l = ff_l + sl_tl + oh_l + at_l + la_l + descent
+        req_r = ff_r + sl_tr + oh_r + at_r + la_r + descent
 
         # 3. safety --------------------------------------------------------------------
         stale = advance_staleness(s.ticks_since_valid, valid)
@@ -456,9 +520,7 @@ class Core:
             t, stale, speed_m_s=est.velocity_m_s, pitch_rad=est.phi_rad,
             pitch_rate_rad_s=phi_dot, slope_rad=slope, rider_torque_est_nm=rider_est,
             torque_limited=s.last_limited,
-            # per wheel: each reaction-torque observer plus half the slope's gravity, as the sum above
-            # adds all of it ((5.16)-(5.17); safety.interlocks.detect_rim_disagree)
-            rider_torque_est_lr_nm=(d_l + 0.5 * gravity_slope_nm, d_r + 0.5 * gravity_slope_nm))
+            rider_torque_est_lr_nm=(wit.expected_l_nm, wit.expected_r_nm), rim_witness=wit)
         if gated:
             req = t.request
             inputs = dataclasses.replace(inputs, request=OperatorRequest(AssistMode.OFF, req.reset, req.stop))
@@ -469,27 +531,38 @@ class Core:
         # 4. limits, last --------------------------------------------------------------
         torque_mode = decision.motor_mode == MotorMode.TORQUE
         scale = decision.assist_scale if torque_mode else 0.0
-        limiter, (out_l, out_r), limited = self.limiter.step(s.limiter, req_l, req_r, scale)
+        # a derate withdraws propulsion, never braking: torque against the motion passes whole
+        # (overspeed downhill keeps braking)
+        limiter, (out_l, out_r), limited = self.limiter.step(s.limiter, req_l, req_r, scale,
+                                                             velocity=est.velocity_m_s)
+        motor_mode = decision.motor_mode
         if not torque_mode:
             # DAMPING, DISABLED and CLEAR_FAULT carry no torque; the limiter restarts at 0
             out_l = out_r = 0.0
             limiter = self.limiter.initial_state()
+        if protect < 0.0 and motor_mode in (MotorMode.TORQUE, MotorMode.DAMPING):
+            # the tip-over counter-torque acts in every state whose motor path is sound,
+            # ESTOP included: damping a chair that rolls back in a wheelie would tip it over
+            tmax = self.config.max_torque_nm
+            out_l = max(-tmax, out_l + protect)
+            out_r = max(-tmax, out_r + protect)
+            motor_mode = MotorMode.TORQUE
 
         estimate = Estimate(
             est.velocity_m_s, est.theta_dot_rad_s, om_l, om_r, est.phi_rad, phi_dot,
             est.d_theta_nm, est.d_phi_nm, d_l, d_r, rider_est, heading, situation, slope)
         contrib = Contributions(ff_l, ff_r, sl_tl, sl_tr, oh_l, oh_r, at_l, at_r, la_l, la_r,
-                                tip_factor, req_l, req_r)
+                                tip_factor, req_l, req_r, protect, descent)
         # the lateral torque that will act: the limited output's right-minus-left part
         lateral_applied = (out_r - out_l) if torque_mode else 0.0
         new = CoreState(
             enc_l, enc_r, speed_l, speed_r, bias_state, obs, started, dob_l, dob_r, sit_state,
             ff_state, att_state, lat_state, sl_l, sl_r, oh_state, safety_state, limiter,
-            stale, out_l, out_r, lateral_applied, limited, mode)
+            stale, out_l, out_r, lateral_applied, limited, mode, wit_state, gcheck)
         if not torque_mode and decision.state != SafetyState.SAFE_STOP:
             # no assist is acting: controller filters must not integrate a torque nobody applies
             new = self._reset_controllers(new, est.theta_dot_rad_s, om_l, om_r, heading)
-        out = TickOutput(t.tick, out_l, out_r, decision.motor_mode, limited, estimate, contrib, decision)
+        out = TickOutput(t.tick, out_l, out_r, motor_mode, limited, estimate, contrib, decision)
         return new, out
 
 

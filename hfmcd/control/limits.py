@@ -69,18 +69,25 @@ class TorqueLimiter:
         return LimiterState()
 
     def step(self, state: LimiterState, requested_l: float, requested_r: float,
-             scale: float = 1.0) -> tuple[LimiterState, tuple[float, float], bool]:
-        """One tick: (next state, (out_l, out_r) in N·m, limited)."""
+             scale: float = 1.0, velocity: float = 0.0) -> tuple[LimiterState, tuple[float, float], bool]:
+        """One tick: (next state, (out_l, out_r) in N·m, limited).
+
+        ``scale`` (the safety machine's assist scale) applies to propulsion only: a wheel's
+        torque against ``velocity`` (the chair's forward speed, m/s; 0: no exemption) is
+        braking, which a derate must not withdraw.
+        """
         if not (math.isfinite(requested_l) and math.isfinite(requested_r)
                 and math.isfinite(scale) and math.isfinite(state.out_l_nm)
-                and math.isfinite(state.out_r_nm)):
+                and math.isfinite(state.out_r_nm) and math.isfinite(velocity)):
             return LimiterState(0.0, 0.0, state.nonfinite_count + 1), (0.0, 0.0), True
         s = 0.0 if scale < 0.0 else (1.0 if scale > 1.0 else scale)
+        s_l = 1.0 if requested_l * velocity < 0.0 else s
+        s_r = 1.0 if requested_r * velocity < 0.0 else s
         tmax = self.max_torque_nm
         dmax = self.max_rate_nm_s * self.dt
-        out_l = _limit(requested_l, state.out_l_nm, s, tmax, dmax)
-        out_r = _limit(requested_r, state.out_r_nm, s, tmax, dmax)
-        limited = s != scale or out_l != s * requested_l or out_r != s * requested_r
+        out_l = _limit(requested_l, state.out_l_nm, s_l, tmax, dmax)
+        out_r = _limit(requested_r, state.out_r_nm, s_r, tmax, dmax)
+        limited = s != scale or out_l != s_l * requested_l or out_r != s_r * requested_r
         return LimiterState(out_l, out_r, state.nonfinite_count), (out_l, out_r), limited
 
 

@@ -27,6 +27,20 @@ over. Here:
 - m ≤ 0 (zone C):   α = 0. Any forward wheel torque pitches the body further up.
 
 Non-finite inputs give α = 0 (when in doubt, no torque).
+
+Protective counter-torque. (4.7) only withholds the assist; the rider's own push, or a
+wheelie the assist has been holding, can still carry the body over. A wheel torque
+backwards pitches the body nose-down (the reaction of (3.1)), so where the pitch predicted
+``protect_lookahead_s`` ahead passes φ0 − ``protect_margin_rad`` the motors push the wheels
+back, in proportion to the excess, up to ``protect_max_nm`` (both wheels together):
+
+    τ_p = −min(K_p · max(0, φ̂ + T_p φ̇ − (φ0 − m_p)), τ_p,max)
+
+It brings the casters down — a balanced wheelie included: with the assist on, a wheelie
+is lowered, not held — and it acts before the ESTOP zone (φ0 plus ``safety.tip_margin_rad``,
+predicted), which keeps it going (docs/safety.md). It drives the chair backwards, so it
+fades out between ``protect_speed_m_s`` and 1.5 × that backwards: a chair that rests on its
+anti-tip wheels is not driven away on them.
 """
 
 from __future__ import annotations
@@ -63,6 +77,11 @@ class TipOverConfig:
     beta_s: float = 0.28
     phi0_rad: float = _CHAIR.phi0_rad
     guard_band_rad: float = 0.02
+    protect_margin_rad: float = 0.05
+    protect_lookahead_s: float = 0.25
+    protect_gain_nm_rad: float = 600.0
+    protect_max_nm: float = 50.0
+    protect_speed_m_s: float = 0.6
 
     def __post_init__(self) -> None:
         require_range("alpha_max", self.alpha_max, 0.0, ALPHA_LIMIT)
@@ -70,6 +89,11 @@ class TipOverConfig:
         require_range("phi0_rad", self.phi0_rad, 1e-3, 1.0, "rad")
         require_range("guard_band_rad", self.guard_band_rad, 1e-6, 0.999 * self.phi0_rad,
                       "rad (positive, below phi0_rad)")
+        require_range("protect_margin_rad", self.protect_margin_rad, 0.0, self.phi0_rad, "rad")
+        require_range("protect_lookahead_s", self.protect_lookahead_s, 0.0, 2.0, "s")
+        require_range("protect_gain_nm_rad", self.protect_gain_nm_rad, 0.0, 10000.0, "N·m/rad")
+        require_range("protect_max_nm", self.protect_max_nm, 0.0, 160.0, "N·m")
+        require_range("protect_speed_m_s", self.protect_speed_m_s, 0.05, 5.0, "m/s")
 
 
 class TipOverOutput(NamedTuple):
@@ -105,6 +129,16 @@ class TipOverProtection:
         if m < c.guard_band_rad:
             alpha *= m / c.guard_band_rad                       # ramp to 0 at balance
         return TipOverOutput(alpha, m, x)
+
+    def protective_torque(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> float:
+        """τ_p of the module docstring: the counter-torque of both wheels together (N·m, ≤ 0)."""
+        c = self.config
+        excess = pitch_rad + c.protect_lookahead_s * pitch_rate_rad_s - (c.phi0_rad - c.protect_margin_rad)
+        if not (math.isfinite(excess) and math.isfinite(speed_m_s)) or excess <= 0.0:
+            return 0.0
+        v = c.protect_speed_m_s
+        fade = min(1.0, max(0.0, (speed_m_s + 1.5 * v) / (0.5 * v)))
+        return -fade * min(c.protect_gain_nm_rad * excess, c.protect_max_nm)
 
     def initial_state(self) -> tuple[()]:
         return ()

@@ -8,11 +8,18 @@ the force m g sin β, so on the mean wheel angle θ (τ_θ = τ_l + τ_r, (3.7))
 
 with m the mass of rider plus chair and r the wheel radius. In a wheelie the body pitches
 but the ground does not: the centre of gravity is balanced over the axle and no gravity
-torque of that size acts on θ. So after a low-pass filter on φ̂ and d̂_θ:
+torque of that size acts on θ (fig. 3.14: d̂_θ is steady at the slope's gravity on a slope,
+and not in a wheelie). The rider's mass is not known before commissioning (40–150 kg
+riders make m range over a factor of 2.5), so the test asks for the mass the steady d̄_θ
+implies, m̄ = d̄_θ / (−g r sin φ̄), to be a mass the chair can carry — within
+[``mass_low``, ``mass_high``] × m — rather than m itself. A wheelie on level ground implies
+m̄ ≈ 0 and a wheelie of angle α on a slope β implies m̄ = m sin β / sin(β + α), below
+``mass_low`` m for every wheelie the rider can balance (α ≥ 0.1 rad) on ramps up to 0.14 rad.
+So after a low-pass filter on φ̂ and d̂_θ:
 
-- |φ̄| small                                   -> LEVEL
-- |d̄_θ − d_θ,gravity(φ̄)| within a tolerance    -> SLOPE
-- otherwise (pitched without matching gravity)  -> WHEELIE
+- |φ̄| small                                                -> LEVEL
+- m̄ in the chair's mass range (± ``match_abs_nm`` of d̄_θ)  -> SLOPE
+- otherwise (pitched without a gravity a rider could cause)   -> WHEELIE
 
 A candidate must persist for ``settle_s`` before it is reported, and the level band has
 hysteresis. The comparison assumes d̂_θ does not hold the rider's torque, i.e. the
@@ -49,7 +56,8 @@ class SituationConfig:
 
     mass_kg: rider plus chair; m r² is part of ChairModel.J_theta, so m <= J_theta / r².
     level_enter_rad < level_exit_rad: the level band's hysteresis on |φ̄|.
-    match_abs_nm, match_rel: SLOPE when |d̄_θ − d_θ,gravity| <= max(abs, rel |d_θ,gravity|).
+    mass_low, mass_high: SLOPE when d̄_θ lies within match_abs_nm of the gravity of a chair of
+    mass_low … mass_high × mass_kg on the slope φ̄ (the module docstring).
     """
 
     chair: ChairModel = ChairModel()
@@ -60,7 +68,10 @@ class SituationConfig:
     level_enter_rad: float = 0.025    # 1.4°
     level_exit_rad: float = 0.040     # 2.3°
     match_abs_nm: float = 6.0         # N·m, covers rolling resistance
-    match_rel: float = 0.3
+    mass_low: float = 0.55            # implied mass range, in units of mass_kg
+    mass_high: float = 2.2
+    mass_low_known: float = 0.8       # the same once the mass is estimated (units of the estimate)
+    mass_high_known: float = 1.3
     settle_s: float = 0.5             # s a candidate must persist
 
     def __post_init__(self) -> None:
@@ -76,7 +87,10 @@ class SituationConfig:
         require_range("level_exit_rad", self.level_exit_rad, self.level_enter_rad, 0.5,
                       "rad (>= level_enter_rad)")
         require_range("match_abs_nm", self.match_abs_nm, 0.0, 1000.0, "N·m")
-        require_range("match_rel", self.match_rel, 0.0, 1.0)
+        require_range("mass_low", self.mass_low, 0.0, 1.0)
+        require_range("mass_high", self.mass_high, 1.0, 10.0)
+        require_range("mass_low_known", self.mass_low_known, self.mass_low, 1.0)
+        require_range("mass_high_known", self.mass_high_known, 1.0, self.mass_high)
         require_range("settle_s", self.settle_s, 0.0, 60.0, "s")
 
 
@@ -107,12 +121,28 @@ class SituationClassifier:
         """d_θ,gravity(φ) = −m g r sin φ, the d_θ a slope of angle φ causes (N·m)."""
         return -self._mgr * math.sin(phi_rad)
 
+    def _gravity_fits(self, d_nm: float, gravity_nm: float, confidence: float) -> bool:
+        """d̄_θ is the gravity of a chair the rider envelope allows on this slope."""
+        cfg = self.config
+        c = min(max(confidence, 0.0), 1.0)
+        low = cfg.mass_low + c * (cfg.mass_low_known - cfg.mass_low)
+        high = cfg.mass_high + c * (cfg.mass_high_known - cfg.mass_high)
+        a, b = low * gravity_nm, high * gravity_nm
+        lo, hi = (a, b) if a <= b else (b, a)
+        return lo - cfg.match_abs_nm <= d_nm <= hi + cfg.match_abs_nm
+
     def initial_state(self) -> SituationState:
         """LEVEL; the first estimate seeds the filters."""
         return SituationState()
 
-    def step(self, state: SituationState, estimate: OperationalEstimate
+    def step(self, state: SituationState, estimate: OperationalEstimate,
+             mass_offset_kg: float = 0.0, confidence: float = 0.0
              ) -> tuple[SituationState, Situation]:
+        """One period. ``mass_offset_kg``, ``confidence``: the chair's mass as the rim witness
+        estimates it (ΔM̂ from the nominal ``mass_kg``) and how much it has learned (0..1):
+        the mass range of the SLOPE test narrows from [mass_low, mass_high] to
+        [``mass_low_known``, ``mass_high_known``] around it as the confidence grows, so that a
+        wheelie on a ramp is told from the ramp once the rider's mass is known."""
         cfg = self.config
         phi, d = estimate.phi_rad, estimate.d_theta_nm
         if not math.isfinite(phi + d):
@@ -127,7 +157,7 @@ class SituationClassifier:
         residual = df - dg
         if abs(pf) <= band:
             cand = Situation.LEVEL
-        elif abs(residual) <= max(cfg.match_abs_nm, cfg.match_rel * abs(dg)):
+        elif self._gravity_fits(df, dg * (1.0 + mass_offset_kg / cfg.mass_kg), confidence):
             cand = Situation.SLOPE
         else:
             cand = Situation.WHEELIE

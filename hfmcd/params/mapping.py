@@ -82,7 +82,7 @@ def core_config(p: ParamSet) -> CoreConfig:
         onehand=OneHandConfig(dt=dt, hand=("left", "right")[oh["hand"]],
                               beta_s_per_nm=oh["beta_s_per_nm"], rate_threshold_nm_s=oh["rate_threshold_nm_s"],
                               derivative_time_constant_s=oh["derivative_time_constant_s"]),
-        safety=SafetyConfig(dt_s=dt, **s),
+        safety=SafetyConfig(dt_s=dt, balance_pitch_rad=chair.phi0_rad, **s),
         max_torque_nm=p["limits.max_torque_nm"],
         max_torque_rate_nm_s=p["limits.max_torque_rate_nm_s"],
         correction=sensor_correction(p),

@@ -95,8 +95,8 @@ TUNABLES = Schema([
     _p("limits.max_torque_rate_nm_s", float, 300.0, 10.0, 5000.0, "N·m/s", "largest motor torque rate per wheel", L),
     # safety (DESIGN.md section 6) ---------------------------------------------------------
     _p("safety.overspeed_m_s", float, 6.0 / 3.6, 0.3, 2.5, "m/s", "assist withheld above this speed (6 km/h)", L),
-    _p("safety.downhill_speed_m_s", float, 1.0, 0.2, 2.5, "m/s", "controlled stop when going downhill faster", L),
-    _p("safety.tip_pitch_rad", float, 0.30, 0.05, 0.6, "rad", "predicted nose-up pitch that cuts the torque", L),
+    _p("safety.downhill_speed_m_s", float, 1.3, 0.2, 2.5, "m/s", "controlled stop when going downhill faster; the descent brake holds the chair below it (two hystereses lower)", L),
+    _p("safety.tip_margin_rad", float, 0.0, -0.15, 0.1, "rad", "predicted nose-up pitch, relative to the balance point chair.phi0_rad, that trips the tip-over zone (negative: before it)", L),
     _p("safety.tip_pitch_rate_rad_s", float, 3.0, 0.2, 10.0, "rad/s", "nose-up pitch rate that cuts the torque", L),
     _p("safety.stale_periods", int, 3, 1, 50, "periods", "periods without a valid sample before a node is stale"),
     _p("safety.startup_s", float, 1.0, 0.1, 30.0, "s", "all nodes fresh and standing still this long before ACTIVE"),
@@ -107,5 +107,7 @@ TUNABLES = Schema([
     _p("safety.voltage_critical_v", float, 20.0, 10.0, 60.0, "V", "supply voltage below which the assist stops"),
     _p("safety.temp_high_c", float, 70.0, 20.0, 150.0, "°C", "motor temperature above which the assist derates"),
     _p("safety.temp_critical_c", float, 85.0, 20.0, 150.0, "°C", "motor temperature above which the assist stops"),
-    _p("safety.rim_disagree_nm", float, 10.0, 1.0, 100.0, "N·m", "rim torque against the observer's rider torque: largest difference"),
+    _p("safety.rim_disagree_nm", float, 6.0, 1.0, 100.0, "N·m", "rim torque against its witness (the wheel's reaction-torque observer): tolerated difference per wheel, plus rim_disagree_rel of the witness"),
+    _p("safety.rim_disagree_rel", float, 0.3, 0.0, 2.0, "", "part of the witness's torque added to the tolerated rim disagreement (the observer's lag grows with the torque)"),
+    _p("safety.rim_disagree_budget_nm_s", float, 1.0, 0.05, 20.0, "N·m·s", "accumulated rim disagreement beyond its tolerance that stops the assist (larger disagreements accumulate faster)"),
 ])

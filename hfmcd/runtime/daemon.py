@@ -10,9 +10,12 @@ has been fresh for ``safety.startup_s``; commands start at zero and the assist s
 Shutdown (SIGTERM, SIGINT, ``--duration`` or the end of a simulated scenario): the operator
 stop is raised and held, so a chair that is being assisted gets a controlled stop
 (SAFE_STOP: no assist torque, the motors damp) which runs until the chair is at rest
-(STANDBY) or for at most ``SHUTDOWN_MAX_S``; then both motors get DISABLED commands, the
-record is finished and the daemon exits 0 (docs/safety.md, ISO 7176-14 8.7). A crash anywhere leaves the motors to their
-own command watchdog (100 ms), which is what the watchdog is for.
+(STANDBY) or for at most ``SHUTDOWN_MAX_S``; then both motors get the resting command the
+core chose — DAMPING, their own speed loop holding the chair, unless the motor path itself
+failed (DISABLED) — the record is finished and the daemon exits 0 (docs/safety.md,
+"Reactions"; ISO 7176-14 8.7). A chair never free-wheels because its daemon stopped. A
+crash anywhere leaves the motors to their own command watchdog (100 ms), whose expiry
+damps as well (docs/protocol.md).
 """
 
 from __future__ import annotations
@@ -39,13 +42,13 @@ from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.truth import with_simulated_calibration
-from hfmcd.types import AssistMode, SafetyState
+from hfmcd.types import AssistMode, MotorMode, SafetyState
 
 log = logging.getLogger("hfmcd.daemon")
 
-# Longest controlled stop before DISABLED is sent: SAFE_STOP's damping holds the chair on a
-# slope while it comes to rest; systemd's TimeoutStopSec (10 s) must leave time after it to
-# finish the record.
+# Longest controlled stop before the last (resting) command is sent: SAFE_STOP's damping
+# holds the chair on a slope while it comes to rest; systemd's TimeoutStopSec (10 s) must
+# leave time after it to finish the record.
 SHUTDOWN_MAX_S = 5.0
 _ARMED = (SafetyState.ACTIVE, SafetyState.DEGRADED, SafetyState.SAFE_STOP)
 
@@ -85,8 +88,9 @@ class RunSummary:
     record_fault: str | None = None
     record_written: int = 0
     final_state: str = ""
-    shutdown_s: float = 0.0          # the controlled stop before DISABLED was sent
-    shutdown_state: str = ""         # the safety state when DISABLED was sent
+    shutdown_s: float = 0.0          # the controlled stop before the last command was sent
+    shutdown_state: str = ""         # the safety state when it was sent
+    shutdown_mode: str = ""          # the last command's motor mode (DAMPING unless the path failed)
 
     def text(self) -> str:
         t = self.timing
@@ -99,8 +103,8 @@ class RunSummary:
             f"safety: {len(self.safety_events)} transitions, final state {self.final_state}",
         ]
         if self.shutdown_state:
-            lines.append(f"shutdown: controlled stop for {self.shutdown_s:.2f} s, then DISABLED "
-                         f"sent in {self.shutdown_state}")
+            lines.append(f"shutdown: controlled stop for {self.shutdown_s:.2f} s, then "
+                         f"{self.shutdown_mode or 'DAMPING'} sent in {self.shutdown_state}")
         lines += [f"  {e}" for e in self.safety_events[:12]]
         if len(self.safety_events) > 12:
             lines.append(f"  … {len(self.safety_events) - 12} more")
@@ -261,22 +265,27 @@ class Session:
         self.shutdown()
 
     def shutdown(self) -> None:
-        """Controlled stop, then both motors DISABLED: the operator stop is held, SAFE_STOP
+        """Controlled stop, then the resting command: the operator stop is held, SAFE_STOP
         runs until the chair is at rest and the state machine is back in STANDBY (or FAULT,
-        ESTOP: already no torque), for at most SHUTDOWN_MAX_S."""
+        ESTOP: already no torque), for at most SHUTDOWN_MAX_S; the last command is DAMPING
+        (the motors hold the chair) unless the core disabled them (module docstring)."""
         loop = self.loop
         loop.request_stop()
         start = loop.tick
+        out = None
         for _ in range(round(self.options.shutdown_max_s * self.rate_hz)):
             out = self.step()
             if out.safety.state not in _ARMED:
                 break
+        mode = MotorMode.DISABLED if out is not None and out.motor_mode == MotorMode.DISABLED \
+            else MotorMode.DAMPING
         summary = self.summary
         summary.shutdown_s = (loop.tick - start) * self.period_ns * 1e-9
         summary.shutdown_state = loop.safety_state.name
-        loop.disable_motors()
+        summary.shutdown_mode = mode.name
+        loop.final_commands(mode)
         if self.chair is not None:
-            self.chair.step()      # the simulated motors take the DISABLED commands
+            self.chair.step()      # the simulated motors take the last commands
 
     def close(self) -> RunSummary:
         summary = self.summary if hasattr(self, "summary") else RunSummary()

@@ -228,15 +228,16 @@ class ControlLoop:
             self.between(self.tick)
         return out
 
-    def disable_motors(self) -> None:
-        """The last frames of a run: DISABLED to both motors (recorded on `/can/tx`; not if
-        no command was ever sent: that would only arm their watchdogs), and the final
-        `/loop` statistics. No SYNC follows: the nodes' watchdogs take it from here."""
+    def final_commands(self, mode: MotorMode) -> None:
+        """The last frames of a run: ``mode`` (DAMPING, or DISABLED where the motor path
+        failed) to both motors (recorded on `/can/tx`; not if no command was ever sent: that
+        would only arm their watchdogs), and the final `/loop` statistics. No SYNC follows:
+        the nodes' watchdogs take it from here, and damp."""
         records: list[tuple[str, int, Any]] = []
         now = self.clock.now_ns()
         if self.commanding:
             for side in (Side.L, Side.R):
-                self._send(TorqueCommand(side, 0.0, MotorMode.DISABLED), records, now)
+                self._send(TorqueCommand(side, 0.0, mode), records, now)
         if self.recording:
             records.append((ch.LOOP, now, asdict(self.timing.snapshot())))
             if not self.recorder.write_batch(records):

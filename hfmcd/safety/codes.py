@@ -23,7 +23,8 @@ class Action(IntEnum):
     SAFE_STOP  the assist ramps to zero, motors damp, then STANDBY (or FAULT when
                the interlock latches); an ``immediate`` row skips the ramp: torque
                zero and motors damping in the period it trips
-    FAULT      torque zero at once, motors disabled, latched until reset
+    FAULT      torque zero at once, motors damping (disabled only when the motor
+               path itself failed), latched until reset
     ESTOP      as FAULT, for an immediate hazard to the rider (tip-over zone)
     ========== ===================================================================
     """

@@ -33,18 +33,22 @@ class SafetyConfig:
     # speed
     overspeed_m_s: float = 6.0 * KMH        # 1.667 m/s, assist withheld above
     overspeed_hysteresis_m_s: float = 0.5 * KMH
-    downhill_speed_m_s: float = 1.0         # moving down a slope faster: controlled stop
+    downhill_speed_m_s: float = 1.3         # moving down a slope faster: controlled stop
     downhill_slope_rad: float = 0.035       # |slope| counted as a slope (2°)
     speed_onset_s: float = 0.1              # speed over a limit this long to trip
     # tip-over zone, fig. 4.8
-    tip_pitch_rad: float = 0.30             # predicted nose-up pitch that trips (17°)
+    balance_pitch_rad: float = 0.20         # φ0 of (4.5), the chair's (chair.phi0_rad)
+    tip_margin_rad: float = 0.0             # predicted pitch φ0 + this trips: at the balance point
+    tip_min_rate_rad_s: float = 0.3         # ... while pitching up at least this fast
+    tip_static_rad: float = 0.05            # or the pitch itself this far past the balance point
     tip_pitch_rate_rad_s: float = 3.0       # nose-up pitch rate that trips regardless
     tip_lookahead_s: float = 0.2            # phase-plane look-ahead φ̂ + φ̇ T
     tip_hysteresis_rad: float = 0.05
-    tip_onset_s: float = 0.01
+    tip_onset_s: float = 0.04               # the gyro check's confirmation (gyro_check) and more
     # rim sensor against the observer's rider-torque estimate
-    rim_disagree_nm: float = 10.0
-    rim_disagree_s: float = 0.5
+    rim_disagree_nm: float = 6.0            # per wheel, plus rim_disagree_rel of the witness
+    rim_disagree_rel: float = 0.3
+    rim_disagree_budget_nm_s: float = 1.0   # accumulated excess that trips
     rim_loss_scale: float = 0.5             # SENSORLESS assist scale without a rim check
     rim_neutral_nm: float = 3.0             # |rim torque| allowed when the assist engages
     # estimates no chair can have (an estimator fault): docs/safety.md argues each figure
@@ -107,6 +111,17 @@ class SafetyConfig:
             raise ParameterError("motor_lost_s", self.motor_lost_s,
                                  f"must exceed stale_periods * dt_s = {self.stale_periods * self.dt_s!r} s")
 
+    @property
+    def descent_speed_m_s(self) -> float:
+        """The speed the core's descent brake holds a chair below when it rolls down a slope:
+        two hystereses under the downhill stop, so that the stop is the brake's backup."""
+        return self.downhill_speed_m_s - 2.0 * self.overspeed_hysteresis_m_s
+
+    @property
+    def tip_pitch_rad(self) -> float:
+        """The predicted nose-up pitch that trips the tip-over zone: φ0 + tip_margin_rad."""
+        return self.balance_pitch_rad + self.tip_margin_rad
+
     def ticks(self, seconds: float) -> int:
         """Control periods covering ``seconds``: ceil(seconds / dt_s), at least 1."""
         return max(1, math.ceil(seconds / self.dt_s - 1e-9))
@@ -126,13 +141,17 @@ _RANGES: dict[str, tuple[float, float, str]] = {
     "downhill_speed_m_s": (0.2, 15.0 * KMH, "m/s"),
     "downhill_slope_rad": (0.0, 0.3, "rad"),
     "speed_onset_s": (0.0, 1.0, "s"),
-    "tip_pitch_rad": (0.05, 0.6, "rad"),
+    "balance_pitch_rad": (0.02, 0.5, "rad"),
+    "tip_margin_rad": (-0.15, 0.1, "rad"),
+    "tip_min_rate_rad_s": (0.0, 5.0, "rad/s"),
+    "tip_static_rad": (0.0, 0.3, "rad"),
     "tip_pitch_rate_rad_s": (0.2, 10.0, "rad/s"),
     "tip_lookahead_s": (0.0, 1.0, "s"),
     "tip_hysteresis_rad": (0.0, 0.2, "rad"),
     "tip_onset_s": (0.0, 0.1, "s"),
     "rim_disagree_nm": (1.0, 100.0, "N·m"),
-    "rim_disagree_s": (0.05, 5.0, "s"),
+    "rim_disagree_rel": (0.0, 2.0, ""),
+    "rim_disagree_budget_nm_s": (0.05, 20.0, "N·m·s"),
     "rim_loss_scale": (0.0, 1.0, ""),
     "rim_neutral_nm": (0.5, 20.0, "N·m"),
     # each lower end is the upper end of the interlock the bound must stay above (the rim

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hfmcd.errors import ParameterError
+from hfmcd.estimation.rim_witness import RimWitnessOutput
 from hfmcd.types import NODE_COUNT, BusState, MotorState, OperatorRequest, TickInput
 
 NEVER_SEEN = 1_000_000  # ticks_since_valid of a node that never sent a valid sample
@@ -66,6 +67,7 @@ class SafetyInputs:
     rim_torque_r_nm: float = 0.0
     request: OperatorRequest = field(default_factory=OperatorRequest)
     torque_limited: bool = False
+    rim_witness: RimWitnessOutput | None = None
 
     def __post_init__(self) -> None:
         # Shape errors are programming errors: fail loudly, naming the field.
@@ -89,11 +91,13 @@ class SafetyInputs:
         rider_torque_est_nm: float,
         torque_limited: bool,
         rider_torque_est_lr_nm: tuple[float, float] | None = None,
+        rim_witness: RimWitnessOutput | None = None,
     ) -> SafetyInputs:
         """Build the inputs from this period's TickInput and the observer's estimate.
 
         ``rider_torque_est_lr_nm``: (left, right) rider torque per wheel, gravity removed
-        (see the class docstring); pass it, or a rim stuck under a one-sided push is missed.
+        (see the class docstring). ``rim_witness``: this period's output of the rim
+        witness (:mod:`hfmcd.estimation.rim_witness`), which the rim-disagreement row reads.
         """
         est_l, est_r = rider_torque_est_lr_nm if rider_torque_est_lr_nm is not None else (None, None)
         t = tick_input
@@ -118,6 +122,7 @@ class SafetyInputs:
             rim_torque_r_nm=t.rim_torque_r_nm,
             request=t.request,
             torque_limited=torque_limited,
+            rim_witness=rim_witness,
         )
 
 

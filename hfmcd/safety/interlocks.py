@@ -60,6 +60,9 @@ class Interlock:
     scale is 0 and the motors damp from the period it trips, for causes that make the
     controllers' output itself untrustworthy (the ramp would carry it out for
     ``safe_stop_ramp_s``).
+    ``motor_path`` marks a failure of the motor path itself (a node reporting a fault):
+    only then are the motors DISABLED; every other stop ends with them DAMPING, their own
+    speed loop, which holds the chair on a slope (docs/safety.md, "Reactions").
     """
 
     code: FaultCode
@@ -77,6 +80,7 @@ class Interlock:
     scale: Scale | None = None
     group: Group | None = None
     immediate: bool = False
+    motor_path: bool = False
 
     def action_for(self, mode: AssistMode) -> Action:
         """The action this row asks for under the rider's assist mode."""
@@ -261,66 +265,56 @@ def detect_downhill(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None
 
 
 def detect_tip_over(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
-    """Tip-over zone C of fig. 4.8, approximated by a line in the (φ̂, φ̇) phase plane.
+    """Tip-over zone C of fig. 4.8, relative to the balance point φ0 of (4.5).
 
-    Predicted pitch φ̂ + max(φ̇, 0)·T_look at or above tip_pitch_rad, or nose-up rate at or
-    above tip_pitch_rate_rad_s. Clear side: pitch limit lowered by the hysteresis, rate
-    limit halved.
+    A chair heading for its balance point: predicted pitch φ̂ + φ̇·T_look at or past
+    ``tip_pitch_rad`` (φ0 + ``tip_margin_rad``) while pitching up at ``tip_min_rate_rad_s``
+    or faster — so a fast tip-back trips before the chair gets there; or the pitch itself
+    ``tip_static_rad`` past it (a slow fall the protective counter-torque of
+    :mod:`hfmcd.control.tipover` could not stop); or a nose-up rate of
+    ``tip_pitch_rate_rad_s``. A rider balancing a wheelie at φ0 (φ̇ ≈ 0) is not in the
+    zone: the assist is withheld and the counter-torque lowers the casters instead.
+    Clear side: pitch limits lowered by the hysteresis, rate limits halved.
     """
     x = ev.x
     phi, rate = x.pitch_rad, x.pitch_rate_rad_s
     predicted = phi + max(rate, 0.0) * cfg.tip_lookahead_s
-    p_lim = cfg.tip_pitch_rad - cfg.tip_hysteresis_rad if strict else cfg.tip_pitch_rad
-    r_lim = 0.5 * cfg.tip_pitch_rate_rad_s if strict else cfg.tip_pitch_rate_rad_s
-    if predicted < p_lim and rate < r_lim:
+    h = cfg.tip_hysteresis_rad if strict else 0.0
+    k = 0.5 if strict else 1.0
+    p_lim = cfg.tip_pitch_rad - h
+    static = cfg.tip_pitch_rad + cfg.tip_static_rad - h
+    r_lim = k * cfg.tip_pitch_rate_rad_s
+    heading = predicted >= p_lim and rate >= k * cfg.tip_min_rate_rad_s
+    if not heading and phi < static and rate < r_lim:
         return None
     return (f"tip-over zone: pitch {phi:.3f} rad, rate {rate:.2f} rad/s, predicted {predicted:.3f} rad "
-            f"(limits {p_lim:.3f} rad, {r_lim:g} rad/s)")
+            f"(balance point + margin {p_lim:.3f} rad when pitching up, {static:.3f} rad, {r_lim:g} rad/s)")
 
 
 def detect_rim_disagree(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
-    """Rim torques against the observer's rider-torque estimate, both wheels and each wheel.
+    """Each rim torque against its independent witness (:mod:`hfmcd.estimation.rim_witness`).
 
-    Each wheel's reaction torque observer (figs. 5.6/5.7, the disturbance observer of
-    (2.15) on J_w = J_θ/2, B_w = B_θ/2) estimates every torque on that wheel but the
-    motor's: the rider's rim torque plus the environment. Removing the slope's gravity,
-    half on each wheel as in (5.16)–(5.17), leaves the rider's torque per wheel,
-    r̂_w = d̂_w + ½ m g r sin β̂, which the rim sensor of that wheel must equal:
-
-        e_w = τ_rim,w − r̂_w  (w = l, r),   e_Σ = e_l + e_r = (τ_rim,l + τ_rim,r) − d̂_rider
-
-    The sum e_Σ (the forward mode, (3.7)) is where a symmetric fault shows best (both
-    rims stuck: twice one wheel's error); a single wheel's e_w is where a one-sided fault
-    shows: one rim stuck at zero while the other pushes makes the chair turn, and the
-    forward sum, with the turn's yaw inertia split between the two observers, keeps
-    dipping under the bound. Both are held to ``rim_disagree_nm``: the per-wheel error of
-    a healthy push is about half the sum's (the lag of each observer, (3.18)–(3.19), on
-    half the push), plus the yaw-model error of a turn, J_yaw (r/track)² against J_w.
-    The per-wheel check runs when the caller gives per-wheel estimates.
-
-    Only while both rims deliver fresh samples; a stale rim is its own interlock. Clear
-    side: half the bound.
+    The witness is the wheel's reaction-torque observer (figs. 5.6/5.7) with the slope's
+    gravity added back as in (5.16)–(5.17) and the chair's estimated mass: what the rider's
+    torque on that wheel must be. Its per-wheel disagreement accumulates, faster the larger
+    it is, and the row trips when the accumulated excess reaches the budget (witness
+    ``level`` 1): a gross lie within a few periods, a slight one after a second. Only
+    while both rims deliver fresh samples (a stale rim is its own interlock). Clear side:
+    half the budget.
     """
     x = ev.x
+    w = x.rim_witness
+    if w is None:
+        return None
     if x.ticks_since_valid[NodeId.RIM_L] >= cfg.stale_periods or x.ticks_since_valid[NodeId.RIM_R] >= cfg.stale_periods:
         return None
-    limit = 0.5 * cfg.rim_disagree_nm if strict else cfg.rim_disagree_nm
-    rim = x.rim_torque_l_nm + x.rim_torque_r_nm
-    err = rim - x.rider_torque_est_nm
-    if abs(err) > limit:
-        return (f"rim torque {rim:.1f} N·m disagrees with the observer's {x.rider_torque_est_nm:.1f} N·m "
-                f"by {err:+.1f} N·m (limit {limit:g} N·m)")
-    est_l, est_r = x.rider_torque_est_l_nm, x.rider_torque_est_r_nm
-    if est_l is None or est_r is None:
+    if w.level < (0.5 if strict else 1.0):
         return None
-    err_l = x.rim_torque_l_nm - est_l
-    err_r = x.rim_torque_r_nm - est_r
-    if -limit <= err_l <= limit and -limit <= err_r <= limit:
-        return None
-    node, tau, est, e = ((NodeId.RIM_L, x.rim_torque_l_nm, est_l, err_l) if abs(err_l) >= abs(err_r)
-                         else (NodeId.RIM_R, x.rim_torque_r_nm, est_r, err_r))
-    return (f"rim torque {tau:.1f} N·m on {node.name} disagrees with the observer's {est:.1f} N·m "
-            f"for that wheel by {e:+.1f} N·m (limit {limit:g} N·m)")
+    left = abs(w.error_l_nm) - w.tol_l_nm >= abs(w.error_r_nm) - w.tol_r_nm
+    node, tau, exp, e, tol = ((NodeId.RIM_L, x.rim_torque_l_nm, w.expected_l_nm, w.error_l_nm, w.tol_l_nm) if left
+                              else (NodeId.RIM_R, x.rim_torque_r_nm, w.expected_r_nm, w.error_r_nm, w.tol_r_nm))
+    return (f"rim torque {tau:.1f} N·m on {node.name} disagrees with its witness's {exp:.1f} N·m by "
+            f"{e:+.1f} N·m (tolerance {tol:.1f} N·m; mass estimate {w.mass_offset_kg:+.0f} kg from nominal)")
 
 
 def detect_rim_not_neutral(ev: Evidence, cfg: SafetyConfig, strict: bool) -> str | None:
@@ -494,7 +488,8 @@ def _motor_rows() -> list[Interlock]:
         rows.append(Interlock(
             FaultCode[f"MOTOR_{side}_FAULT"], f"{node.name} node fault", bind(detect_motor_fault, m), Action.FAULT,
             detection="health frame reports state FAULT or fault bits != 0",
-            clear="node reports healthy after CLEAR_FAULT", always=True, motor_clearable=True))
+            clear="node reports healthy after CLEAR_FAULT", always=True, motor_clearable=True,
+            motor_path=True))
         rows.append(Interlock(
             FaultCode[f"MOTOR_{side}_TIMEOUT"], f"{node.name} watchdog timeout", bind(detect_motor_timeout, m),
             Action.FAULT, detection="health frame reports TIMEOUT_LATCHED (its 100 ms command watchdog expired)",
@@ -568,7 +563,8 @@ def build_interlocks() -> tuple[Interlock, ...]:
         Interlock(FaultCode.LOOP_OVERRUN_FAULT, "loop starved", bind(detect_overruns, "overrun_fault_count"), Action.FAULT,
                   detection="{overrun_fault_count} consecutive overruns", clear="no overrun"),
         Interlock(FaultCode.TIP_OVER, "tip-over zone", detect_tip_over, Action.ESTOP,
-                  detection=("φ̂ + max(φ̇, 0)·{tip_lookahead_s:g} s >= {tip_pitch_rad:g} rad, or φ̇ >= "
+                  detection=("φ̂ + max(φ̇, 0)·{tip_lookahead_s:g} s >= φ0 + {tip_margin_rad:g} rad = {tip_pitch_rad:g} rad "
+                             "with φ̇ >= {tip_min_rate_rad_s:g} rad/s, or φ̂ >= φ0 + {tip_static_rad:g} rad, or φ̇ >= "
                              "{tip_pitch_rate_rad_s:g} rad/s, for {tip_onset_s:g} s"),
                   clear="predicted pitch < {tip_clear_rad:g} rad and φ̇ < {tip_rate_clear_rad_s:g} rad/s",
                   onset="tip_onset_s"),
@@ -582,10 +578,11 @@ def build_interlocks() -> tuple[Interlock, ...]:
                              "{implausible_pitch_rate_rad_s:g} rad/s, in one period"),
                   clear="every estimate within its bound", immediate=True),
         Interlock(FaultCode.RIM_DISAGREE, "rim sensor implausible", detect_rim_disagree, Action.SAFE_STOP,
-                  detection=("abs(τ_rim,l + τ_rim,r − d̂_rider) or, per wheel, abs(τ_rim,w − r̂_w) > "
-                             "{rim_disagree_nm:g} N·m for {rim_disagree_s:g} s (both rims fresh)"),
-                  clear="disagreement <= {rim_disagree_clear_nm:g} N·m",
-                  sensorless_action=Action.DERATE, latch=True, onset="rim_disagree_s", scale=rim_loss_scale),
+                  detection=("per wheel, ∫ (abs(e_w) − tol_w)·max(1, abs(e_w)/tol_w) dt >= "
+                             "{rim_disagree_budget_nm_s:g} N·m·s, e_w = τ_rim,w − its witness, tol_w = "
+                             "{rim_disagree_nm:g} N·m + {rim_disagree_rel:g} × abs(witness) (both rims fresh)"),
+                  clear="accumulated excess below half the budget",
+                  sensorless_action=Action.DERATE, latch=True, scale=rim_loss_scale, immediate=True),
         Interlock(FaultCode.LOOP_OVERRUN, "loop overruns", bind(detect_overruns, "overrun_stop_count"), Action.SAFE_STOP,
                   detection="{overrun_stop_count} consecutive overruns", clear="fewer consecutive overruns"),
         Interlock(FaultCode.VOLTAGE_CRITICAL, "supply critically low", detect_voltage_critical, Action.SAFE_STOP,
@@ -657,9 +654,9 @@ def template_values(cfg: SafetyConfig) -> dict[str, float]:
         overspeed_kmh=round(cfg.overspeed_m_s / KMH, 3),
         overspeed_clear_m_s=cfg.overspeed_m_s - cfg.overspeed_hysteresis_m_s,
         downhill_clear_m_s=cfg.downhill_speed_m_s - cfg.overspeed_hysteresis_m_s,
+        tip_pitch_rad=cfg.tip_pitch_rad,
         tip_clear_rad=round(cfg.tip_pitch_rad - cfg.tip_hysteresis_rad, 6),
         tip_rate_clear_rad_s=0.5 * cfg.tip_pitch_rate_rad_s,
-        rim_disagree_clear_nm=0.5 * cfg.rim_disagree_nm,
         implausible_torque_sum_nm=2.0 * cfg.implausible_torque_nm,
         voltage_low_clear_v=cfg.voltage_low_v + cfg.voltage_hysteresis_v,
         voltage_critical_clear_v=cfg.voltage_critical_v + cfg.voltage_hysteresis_v,

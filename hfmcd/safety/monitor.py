@@ -104,6 +104,7 @@ class SafetyMonitor:
         }
         self._detects = tuple(r.detect for r in interlocks)
         self._immediate = frozenset(r.code for r in interlocks if r.immediate)
+        self._path_failed = frozenset(r.code for r in interlocks if r.motor_path)
         self._idle_rows = (IDLE,) * len(interlocks)
         # rows sharing a group check (Interlock.group), and the rows checked alone
         groups: dict[Group, list[int]] = {}
@@ -219,12 +220,12 @@ class SafetyMonitor:
             motor_mode = MotorMode.CLEAR_FAULT
         elif new in (SafetyState.ACTIVE, SafetyState.DEGRADED):
             motor_mode = MotorMode.TORQUE
-        elif new == SafetyState.SAFE_STOP:
+        elif new == SafetyState.SAFE_STOP and scale > 0.0:
             # the assist ramps out through the torque path; then the motors damp (DAMPING
             # ignores the torque field, so it cannot carry the ramp)
-            motor_mode = MotorMode.TORQUE if scale > 0.0 else MotorMode.DAMPING
+            motor_mode = MotorMode.TORQUE
         else:
-            motor_mode = MotorMode.DISABLED
+            motor_mode = self._resting_mode(new, mode, active)
 
         next_state = SafetyMonitorState(
             state=new, rows=rows, reject_level=levels, assist_scale=scale, ready_ticks=ready_ticks,
@@ -234,6 +235,23 @@ class SafetyMonitor:
             state=new, assist_scale=scale, motor_mode=motor_mode, active_faults=tuple(active), reason=reason,
             transition=transition, requests_clear_fault=sending_clear, fault_code=fault_code)
         return next_state, decision
+
+    def _resting_mode(self, state: SafetyState, mode: AssistMode, active: list[Fault]) -> MotorMode:
+        """The motors' mode when no assist torque flows (docs/safety.md, "Reactions").
+
+        A reaction must never leave the chair worse off than no reaction: on a slope a
+        DISABLED chair free-wheels. So the motors DAMP — their own speed loop, which needs no
+        estimate from the daemon and holds the chair where it comes to rest — in SAFE_STOP,
+        FAULT, ESTOP and while STANDBY waits to arm, and are DISABLED only when the motor
+        path itself has failed (a node reporting a fault) or the rider chose no assist
+        (STANDBY with the mode OFF: a manual chair, free to push).
+        """
+        path_failed = self._path_failed
+        if path_failed and any(f.code in path_failed for f in active):
+            return MotorMode.DISABLED
+        if state == SafetyState.STANDBY and mode == AssistMode.OFF:
+            return MotorMode.DISABLED
+        return MotorMode.DAMPING
 
     def _cuts(self, active: list[Fault]) -> bool:
         """Whether an active row asks for its stop without the ramp (Interlock.immediate)."""

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from hfmcd.core import CoreConfig, CoreState, TickOutput, build_core
+from hfmcd.sim.damping import SpeedHold
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.sensors import SensorReadings
 from hfmcd.sim.simulation import ChairSimulation, Truth
@@ -69,7 +70,8 @@ def run_closed_loop(scenario: Scenario, config: CoreConfig, mode: AssistMode, *,
     """Drive ``scenario`` with the core in ``mode``; yield one LoopSample per period.
 
     ``assist=False`` runs the same core (observers, safety) but never applies its torque:
-    the uncontrolled chair of the reference's "without control" runs.
+    the uncontrolled chair of the reference's "without control" runs. In DAMPING the
+    wheels get what the motor nodes' own speed loop gives (:mod:`hfmcd.sim.damping`).
     ``tick_hook(tick, tick_input) -> tick_input`` injects faults (stale nodes, bias …).
     """
     core = build_core(config)
@@ -81,13 +83,27 @@ def run_closed_loop(scenario: Scenario, config: CoreConfig, mode: AssistMode, *,
     mode_applied = MotorMode.DISABLED
     end_tick = None if duration_s is None else round(duration_s / config.dt)
     tick = 0
+    hold = SpeedHold(max_torque_nm=config.max_torque_nm)
+    held_l = held_r = 0.0           # the nodes' DAMPING integrals
+    truth = sim.truth()
     while not sim.done and (end_tick is None or tick < end_tick):
         ti = tick_input_from_readings(tick, readings, request, mode_applied)
         if tick_hook is not None:
             ti = tick_hook(tick, ti)
         state, out = core.step(state, ti)
-        cmd_l, cmd_r = (out.torque_l_nm, out.torque_r_nm) if assist else (0.0, 0.0)
-        mode_applied = out.motor_mode if assist else MotorMode.DISABLED
+        mode = out.motor_mode if assist else MotorMode.DISABLED
+        if mode == MotorMode.TORQUE:
+            cmd_l, cmd_r = out.torque_l_nm, out.torque_r_nm
+        elif mode == MotorMode.DAMPING:
+            # what the motor nodes do on their own (hfmcd.sim.damping): hold the wheels
+            if mode_applied != MotorMode.DAMPING:
+                held_l = held_r = 0.0
+            held_l, cmd_l = hold.step(held_l, truth.theta_dot_l_rad_s, config.dt)
+            held_r, cmd_r = hold.step(held_r, truth.theta_dot_r_rad_s, config.dt)
+        else:
+            cmd_l = cmd_r = 0.0
+        mode_applied = mode
         readings = sim.step(cmd_l, cmd_r)
-        yield LoopSample(ti, out, sim.truth())
+        truth = sim.truth()
+        yield LoopSample(ti, out, truth)
         tick += 1

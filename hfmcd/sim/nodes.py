@@ -14,14 +14,18 @@ Behaviour (DESIGN.md section 2):
   A SYNC that fails to decode is not answered (the node did not get a trigger).
 - Motor nodes apply TorqueCmd_* of their own side to the source:
   DISABLED → 0 N·m; TORQUE → the commanded torque, clamped to ±``max_torque_nm``;
-  DAMPING → τ = −k·ω with the wheel speed ω from the source (k = ``damping_nm_s_rad``);
+  DAMPING → its own speed loop to rest on the wheel speed ω from the source
+  (:class:`hfmcd.sim.damping.SpeedHold`: τ = −k_p ω − k_i ∫ω dt, k_p = ``damping_nm_s_rad``,
+  k_i = ``hold_nm_rad``), which holds a chair on a ramp without the daemon;
   CLEAR_FAULT → clears a latched timeout or fault, 0 N·m.
 - **Command watchdog**: fed only by TorqueCmd frames of the node's own side that pass the
   E2E check (OK). Armed by the first valid command. When ``t − t_last_valid > watchdog_s``
-  (default 0.1 s) at a ``poll`` or an incoming frame, the motor drops to 0 N·m and latches
-  TIMEOUT_LATCHED; later commands (valid or not) do not move it, only CLEAR_FAULT does. The
-  expiry is seen at the first poll after the deadline: poll each period and the torque is
-  zero within watchdog_s + one period.
+  (default 0.1 s) at a ``poll`` or an incoming frame, the motor drops the commanded torque,
+  latches TIMEOUT_LATCHED and damps (the speed loop above): a chair whose daemon stopped
+  talking is held, not let go on a slope (docs/protocol.md). Later commands (valid or not)
+  do not move it, only CLEAR_FAULT does. The expiry is seen at the first poll after the
+  deadline: poll each period and the commanded torque is gone within watchdog_s + one period.
+  A hardware fault (FAULT) disables the motor: 0 N·m.
 - Motor health (MotorHealth_*) every ``health_period_s`` (0.1 s): state, fault bits (the
   source's bits plus over-temperature, under- and over-voltage from its thresholds),
   temperature, supply voltage. A source fault in :data:`LATCHING_FAULTS` latches FAULT.
@@ -45,6 +49,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from hfmcd.errors import ParameterError, ProtocolError
+from hfmcd.sim.damping import DAMPING_KI_NM_RAD, DAMPING_KP_NM_S_RAD, SpeedHold
 from hfmcd.protocol import (
     Codec, Frame, ImuSample, MotorFault, MotorHealth, MotorStatus, RimTorque, Side, Sync,
     TorqueCommand,
@@ -330,14 +335,16 @@ class MotorNode(SimNode):
     VALUE_FIELDS = frozenset({"encoder_count", "torque_nm", "temperature_c", "supply_voltage_v"})
 
     def __init__(self, side: Side | int, codec: Codec, source: PhysicalSource, *,
-                 watchdog_s: float = DEFAULT_WATCHDOG_S, damping_nm_s_rad: float = 2.0,
+                 watchdog_s: float = DEFAULT_WATCHDOG_S,
+                 damping_nm_s_rad: float = DAMPING_KP_NM_S_RAD, hold_nm_rad: float = DAMPING_KI_NM_RAD,
                  max_torque_nm: float = 50.0, health_period_s: float = HEALTH_PERIOD_S,
                  overtemp_c: float = 90.0, undervoltage_v: float = 20.0, overvoltage_v: float = 32.0,
                  faults: FaultInjection | None = None, rng: np.random.Generator | None = None) -> None:
         self.side = Side(side)
         super().__init__(f"MOTOR_{self.side.name}", codec, source, faults=faults, rng=rng)
         for name, value, lo, hi in (("watchdog_s", watchdog_s, 0.001, 10.0),
-                                    ("damping_nm_s_rad", damping_nm_s_rad, 0.0, 100.0),
+                                    ("damping_nm_s_rad", damping_nm_s_rad, 0.0, 500.0),
+                                    ("hold_nm_rad", hold_nm_rad, 0.0, 1000.0),
                                     ("max_torque_nm", max_torque_nm, 0.0, 80.0),
                                     ("health_period_s", health_period_s, 0.001, 10.0)):
             if not (isinstance(value, (int, float)) and lo <= value <= hi):
@@ -346,6 +353,9 @@ class MotorNode(SimNode):
         self.health_period_ns = round(health_period_s * 1e9)
         self.damping_nm_s_rad = float(damping_nm_s_rad)
         self.max_torque_nm = float(max_torque_nm)
+        self._hold = SpeedHold(self.damping_nm_s_rad, float(hold_nm_rad), self.max_torque_nm)
+        self._hold_integral = 0.0
+        self._hold_t_ns: int | None = None      # last damping update; None: not damping
         self.overtemp_c, self.undervoltage_v, self.overvoltage_v = overtemp_c, undervoltage_v, overvoltage_v
         self._cmd_id = codec.message_id(f"TorqueCmd_{self.side.name}")
         self.state = MotorState.DISABLED
@@ -375,8 +385,24 @@ class MotorNode(SimNode):
     def _latch(self, state: MotorState, t_ns: int) -> None:
         self.state = state
         self.latched_at_ns = t_ns
-        self.mode = MotorMode.DISABLED
-        self._apply(0.0)
+        if state == MotorState.TIMEOUT_LATCHED:
+            # the daemon fell silent, the motor is sound: hold the chair (module docstring)
+            self.mode = MotorMode.DAMPING
+            self._hold_t_ns = None
+            self._damp(t_ns, self.source.sample(t_ns).wheel_rate_rad_s(self.side))
+        else:
+            self.mode = MotorMode.DISABLED
+            self._apply(0.0)
+
+    def _damp(self, t_ns: int, omega_rad_s: float) -> None:
+        """One step of the DAMPING speed loop (its integral starts at 0 when DAMPING begins)."""
+        if self._hold_t_ns is None:
+            self._hold_integral, dt = 0.0, 0.0
+        else:
+            dt = max(0, t_ns - self._hold_t_ns) * 1e-9
+        self._hold_t_ns = t_ns
+        self._hold_integral, torque = self._hold.step(self._hold_integral, omega_rad_s, dt)
+        self._apply(torque)
 
     def _apply(self, torque_nm: float) -> None:
         lim = self.max_torque_nm
@@ -401,17 +427,20 @@ class MotorNode(SimNode):
         if mode == MotorMode.CLEAR_FAULT:
             if self.state != MotorState.FAULT or not self._latching_faults(t_ns):
                 self.state, self.mode = MotorState.DISABLED, MotorMode.DISABLED
+                self._hold_t_ns = None
                 self._apply(0.0)
             return
         if self.latched:
             return                          # latched: no torque until CLEAR_FAULT
+        if mode != MotorMode.DAMPING:
+            self._hold_t_ns = None
         self.mode = mode
         if mode == MotorMode.TORQUE:
             self.state = MotorState.RUNNING
             self._apply(cmd.torque_nm)
         elif mode == MotorMode.DAMPING:
             self.state = MotorState.DAMPING
-            self._apply(-self.damping_nm_s_rad * self.source.sample(t_ns).wheel_rate_rad_s(self.side))
+            self._damp(t_ns, self.source.sample(t_ns).wheel_rate_rad_s(self.side))
         else:
             self.state = MotorState.DISABLED
             self._apply(0.0)
@@ -423,8 +452,8 @@ class MotorNode(SimNode):
         """Physics that follows the source: hardware faults latch; damping tracks ω."""
         if not self.latched and values.motor_fault_bits(self.side) & LATCHING_FAULTS:
             self._latch(MotorState.FAULT, t_ns)
-        elif self.mode == MotorMode.DAMPING and not self.latched:
-            self._apply(-self.damping_nm_s_rad * values.wheel_rate_rad_s(self.side))
+        elif self.mode == MotorMode.DAMPING and self.state != MotorState.FAULT:
+            self._damp(t_ns, values.wheel_rate_rad_s(self.side))
 
     # -- answers
     def _answer_sync(self, t_ns: int, cycle: int) -> list[Frame]:

@@ -40,7 +40,7 @@ def test_counts_must_be_integers(name: str) -> None:
     ({"temp_high_c": 90.0}, "temp_high_c"),
     ({"overrun_stop_count": 20}, "overrun_stop_count"),
     ({"downhill_speed_m_s": 2.0}, "downhill_speed_m_s"),
-    ({"tip_hysteresis_rad": 0.1, "tip_pitch_rad": 0.08}, "tip_hysteresis_rad"),
+    ({"tip_hysteresis_rad": 0.1, "balance_pitch_rad": 0.08}, "tip_hysteresis_rad"),
     ({"voltage_hysteresis_v": 2.5}, "voltage_hysteresis_v"),
     ({"temp_hysteresis_c": 20.0}, "temp_hysteresis_c"),
     ({"motor_lost_s": 0.005}, "motor_lost_s"),

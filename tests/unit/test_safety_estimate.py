@@ -137,7 +137,8 @@ def test_in_standby_it_holds_the_start_up():
     # (held while armed it would also latch RIM_DISAGREE after rim_disagree_s: the stop ends at rest)
     rig.run_until(HEALTHY, SafetyState.STANDBY, T(CFG.clear_hold_s) + T(CFG.standstill_s) + 2)
     ds = rig.run(rest_blown, T(CFG.startup_s) + 10)
-    assert all(d.state == SafetyState.STANDBY and d.motor_mode == MotorMode.DISABLED for d in ds)
+    # STANDBY with an assist mode chosen: the motors hold the chair (docs/safety.md, "Reactions")
+    assert all(d.state == SafetyState.STANDBY and d.motor_mode == MotorMode.DAMPING for d in ds)
     assert ds[-1].reason.startswith("waiting: estimate implausible:")
 
 
@@ -146,7 +147,7 @@ def test_the_bounds_cannot_be_set_below_the_limits_they_back_up():
     from hfmcd.safety.config import _RANGES
     assert _RANGES["implausible_torque_nm"][0] >= _RANGES["rim_disagree_nm"][1]
     assert _RANGES["implausible_speed_m_s"][0] >= _RANGES["overspeed_m_s"][1]
-    assert _RANGES["implausible_pitch_rad"][0] >= _RANGES["tip_pitch_rad"][1]
+    assert _RANGES["implausible_pitch_rad"][0] >= _RANGES["balance_pitch_rad"][1] + _RANGES["tip_margin_rad"][1]
     assert _RANGES["implausible_pitch_rate_rad_s"][0] >= _RANGES["tip_pitch_rate_rad_s"][1]
     SafetyConfig(implausible_speed_m_s=_RANGES["overspeed_m_s"][1], overspeed_m_s=_RANGES["overspeed_m_s"][1])
 

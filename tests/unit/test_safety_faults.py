@@ -11,6 +11,7 @@ import math
 import pytest
 
 from test_safety_support import CFG, HEALTHY, Rig, T, active_rig, codes, healthy, rejected, request, stale
+from hfmcd.estimation.rim_witness import RimWitnessOutput
 from hfmcd.safety import FaultCode
 from hfmcd.types import AssistMode, BusState, MotorMode, MotorState, NodeId, SafetyState
 
@@ -82,7 +83,8 @@ def test_safe_stop_ends_in_standby_at_standstill_then_restarts() -> None:
     ds = silent(rig, NodeId.IMU, CFG.stale_periods + RAMP - 1)
     # Standing still all along: STANDBY on the period the ramp reaches zero.
     assert ds[-2].state == SafetyState.SAFE_STOP and ds[-1].state == SafetyState.STANDBY
-    assert ds[-1].assist_scale == 0.0 and ds[-1].motor_mode == MotorMode.DISABLED
+    # waiting to re-arm, the motors hold the chair (a slope would otherwise free-wheel it)
+    assert ds[-1].assist_scale == 0.0 and ds[-1].motor_mode == MotorMode.DAMPING
     # Still silent: waits, and says why.
     d = rig.step(stale(NodeId.IMU, 999))
     assert d.state == SafetyState.STANDBY and d.reason.startswith("waiting: IMU stale")
@@ -119,7 +121,8 @@ def test_motor_silent_stops_then_faults_when_lost() -> None:
     assert ds[CFG.stale_periods - 1].state == SafetyState.SAFE_STOP
     assert all(d.state == SafetyState.SAFE_STOP for d in ds[CFG.stale_periods - 1:lost - 1])
     d = ds[lost - 1]
-    assert d.state == SafetyState.FAULT and d.assist_scale == 0.0 and d.motor_mode == MotorMode.DISABLED
+    # a silent motor node is not a failed motor path: DAMPING (its watchdog damps as well)
+    assert d.state == SafetyState.FAULT and d.assist_scale == 0.0 and d.motor_mode == MotorMode.DAMPING
     assert d.reason == f"MOTOR_L lost: no valid status for {lost} periods (limit {lost}, 0.1 s)"
     assert codes(d)[:1] == ["MOTOR_L_LOST"] and "STALE_MOTOR_L" in codes(d)
 
@@ -292,7 +295,8 @@ def test_bus_error_passive_derates_and_clears_with_hysteresis() -> None:
 def test_bus_off_faults_at_once() -> None:
     rig = active_rig()
     d = rig.step(healthy(bus_state=BusState.BUS_OFF))
-    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.FAULT, 0.0, MotorMode.DISABLED)
+    # the motors' own watchdogs damp; what is sent says DAMPING too (the motor path is sound)
+    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.FAULT, 0.0, MotorMode.DAMPING)
     assert d.reason == "CAN bus off: no frame can be sent or received"
 
 
@@ -344,7 +348,7 @@ def test_overspeed_hysteresis() -> None:
     assert rig.run_until(slower, SafetyState.ACTIVE, 2 * HOLD) == HOLD
 
 
-@pytest.mark.parametrize("speed, slope", [(1.1, -0.1), (-1.1, 0.1)])
+@pytest.mark.parametrize("speed, slope", [(1.4, -0.1), (-1.4, 0.1)])
 def test_downhill_overspeed_stops_with_damping(speed: float, slope: float) -> None:
     # Facing downhill and rolling forward, or facing uphill and rolling back: both downhill.
     rig = active_rig()
@@ -364,74 +368,70 @@ def test_no_downhill_stop_uphill_on_the_level_or_slow(speed: float, slope: float
     assert {d.state for d in ds} == {SafetyState.ACTIVE}
 
 
-@pytest.mark.parametrize("pitch, rate", [(0.31, 0.0), (0.15, 0.8), (0.0, 3.0)])
+@pytest.mark.parametrize("pitch, rate", [(0.26, 0.0), (0.15, 0.8), (0.0, 3.0)])
 def test_tip_over_zone_estops(pitch: float, rate: float) -> None:
-    # Pitch over the limit; a predicted pitch 0.15 + 0.8·0.2 = 0.31 over it; a violent rate.
+    # φ0 = 0.2: past it by tip_static_rad; heading for it (0.15 + 0.8·0.2 = 0.31) while pitching
+    # up; a violent rate.
     rig = active_rig(healthy(speed_m_s=0.5))
     onset = T(CFG.tip_onset_s)
     ds = rig.run(healthy(speed_m_s=0.5, pitch_rad=pitch, pitch_rate_rad_s=rate), onset)
     assert ds[-2].state == SafetyState.ACTIVE
     d = ds[-1]
-    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.ESTOP, 0.0, MotorMode.DISABLED)
+    # DAMPING from the monitor; the core adds the tip-over counter-torque (hfmcd.control.tipover)
+    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.ESTOP, 0.0, MotorMode.DAMPING)
     assert d.reason.startswith("tip-over zone: ")
 
 
-def test_pitch_short_of_the_zone_is_left_to_the_controller() -> None:
+@pytest.mark.parametrize("pitch, rate", [(0.2, 0.1), (0.22, -0.2), (0.1, 0.4), (0.24, 0.0)])
+def test_a_balanced_wheelie_or_a_slow_lift_is_left_to_the_controller(pitch: float, rate: float) -> None:
+    # at the balance point, slowly (a rider balancing); approaching it too slowly to reach it
+    # in the look-ahead (0.1 + 0.4·0.2 = 0.18)
     rig = active_rig()
-    ds = rig.run(healthy(pitch_rad=0.2, pitch_rate_rad_s=0.4), 50)   # predicted 0.28
+    ds = rig.run(healthy(pitch_rad=pitch, pitch_rate_rad_s=rate), 50)
     assert {d.state for d in ds} == {SafetyState.ACTIVE}
 
 
-def test_stuck_rim_sensor_while_the_observer_sees_a_push() -> None:
+def witness(level: float, error_l: float = 0.0, error_r: float = 0.0, tol: float = 6.0) -> RimWitnessOutput:
+    """A rim witness output (hfmcd.estimation.rim_witness) whose disagreement sum is at ``level``."""
+    return RimWitnessOutput(0.0, 0.0, error_l, error_r, tol, tol, level, 0.0, 0.0, 0.0, False)
+
+
+def test_a_rim_the_witness_contradicts_stops_at_once_and_latches() -> None:
     rig = active_rig(healthy(speed_m_s=0.6))
-    push = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=0.0, rider_torque_est_nm=25.0)
-    n = T(CFG.rim_disagree_s)
-    ds = rig.run(push, n)
-    assert ds[-2].state == SafetyState.ACTIVE and ds[-1].state == SafetyState.SAFE_STOP
-    assert ds[-1].reason == ("rim torque 0.0 N·m disagrees with the observer's 25.0 N·m by -25.0 N·m "
-                             "(limit 10 N·m)")
-    assert ds[-1].active_faults[0].latched
+    below = healthy(speed_m_s=0.6, rim_torque_l_nm=25.0, rim_witness=witness(0.99, error_l=25.0))
+    assert {d.state for d in rig.run(below, 50)} == {SafetyState.ACTIVE}
+    d = rig.step(healthy(speed_m_s=0.6, rim_torque_l_nm=25.0, rim_witness=witness(1.0, error_l=25.0)))
+    assert d.state == SafetyState.SAFE_STOP and d.fault_code == FaultCode.RIM_DISAGREE
+    # immediate: no ramp carries the lie's assist out
+    assert d.assist_scale == 0.0 and d.motor_mode == MotorMode.DAMPING
+    assert d.reason == ("rim torque 25.0 N·m on RIM_L disagrees with its witness's 0.0 N·m by +25.0 N·m "
+                        "(tolerance 6.0 N·m; mass estimate +0 kg from nominal)")
+    assert d.active_faults[0].latched
     # The rider stops: the stop ends in FAULT, not STANDBY, because a sensor lied.
     ds = rig.run(HEALTHY, RAMP)
     assert ds[-1].state == SafetyState.FAULT and ds[-1].fault_code == FaultCode.RIM_DISAGREE
 
 
-def test_one_rim_stuck_while_the_other_pushes_is_seen_per_wheel() -> None:
-    # RIM_L stuck at 0 under a 12 N·m push a rim: the left observer sees the 12 N·m. In the
-    # turn that follows the right one reads 4 N·m low (the yaw inertia split differently), so
-    # the sum is only 8 N·m off, under the bound; the left wheel's own error, 12 N·m, is not.
-    x = dict(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0,
-             rider_torque_est_l_nm=12.0, rider_torque_est_r_nm=8.0)
+def test_the_reason_names_the_wheel_furthest_beyond_its_tolerance() -> None:
     rig = active_rig(healthy(speed_m_s=0.6))
-    ds = rig.run(healthy(**x), T(CFG.rim_disagree_s))
-    assert ds[-2].state == SafetyState.ACTIVE and ds[-1].state == SafetyState.SAFE_STOP
-    assert ds[-1].reason == ("rim torque 0.0 N·m on RIM_L disagrees with the observer's 12.0 N·m for that wheel "
-                             "by -12.0 N·m (limit 10 N·m)")
-    assert ds[-1].fault_code == FaultCode.RIM_DISAGREE and ds[-1].active_faults[0].latched
+    d = rig.step(healthy(speed_m_s=0.6, rim_torque_r_nm=12.0, rim_witness=witness(1.2, error_l=-7.0, error_r=15.0)))
+    assert d.reason.startswith("rim torque 12.0 N·m on RIM_R disagrees")
 
 
-def test_without_per_wheel_estimates_only_the_sum_is_checked() -> None:
-    x = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0)
-    assert x.rider_torque_est_l_nm is None
+def test_without_a_witness_there_is_no_rim_check() -> None:
     rig = active_rig(healthy(speed_m_s=0.6))
-    assert {d.state for d in rig.run(x, 2 * T(CFG.rim_disagree_s))} == {SafetyState.ACTIVE}   # 8 N·m off
-    with_wheels = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=12.0, rider_torque_est_nm=20.0,
-                          rider_torque_est_l_nm=12.0, rider_torque_est_r_nm=8.0)
-    rig = active_rig(healthy(speed_m_s=0.6))
-    assert rig.run(with_wheels, T(CFG.rim_disagree_s))[-1].state == SafetyState.SAFE_STOP
+    x = healthy(speed_m_s=0.6, rim_torque_l_nm=0.0, rim_torque_r_nm=40.0, rider_torque_est_nm=0.0)
+    assert x.rim_witness is None
+    assert {d.state for d in rig.run(x, 500)} == {SafetyState.ACTIVE}
 
 
-def test_per_wheel_disagreement_clears_at_half_the_bound_and_small_ones_are_tolerated() -> None:
+def test_rim_disagreement_clears_below_half_the_budget() -> None:
     rig = active_rig(healthy(request=SENSORLESS))       # SENSORLESS: a derate, which clears
-    off = dict(request=SENSORLESS, rim_torque_l_nm=2.0, rim_torque_r_nm=8.0, rider_torque_est_nm=10.0,
-               rider_torque_est_l_nm=2.0 + 9.0, rider_torque_est_r_nm=8.0 - 9.0)   # 9 N·m each way
-    assert {d.state for d in rig.run(healthy(**off), 2 * STARTUP)} == {SafetyState.ACTIVE}
-    off.update(rider_torque_est_l_nm=2.0 + 11.0, rider_torque_est_r_nm=8.0 - 11.0)
-    assert rig.run(healthy(**off), T(CFG.rim_disagree_s))[-1].state == SafetyState.DEGRADED
-    off.update(rider_torque_est_l_nm=2.0 + 6.0, rider_torque_est_r_nm=8.0 - 6.0)       # above half
-    assert {d.state for d in rig.run(healthy(**off), 2 * HOLD)} == {SafetyState.DEGRADED}
-    off.update(rider_torque_est_l_nm=2.0 + 4.0, rider_torque_est_r_nm=8.0 - 4.0)       # below half
-    assert rig.run_until(healthy(**off), SafetyState.ACTIVE, 2 * HOLD) == HOLD
+    assert rig.step(healthy(request=SENSORLESS, rim_witness=witness(1.0))).state == SafetyState.DEGRADED
+    ds = rig.run(healthy(request=SENSORLESS, rim_witness=witness(0.6)), 2 * HOLD)    # above half
+    assert {d.state for d in ds} == {SafetyState.DEGRADED}
+    assert rig.run_until(healthy(request=SENSORLESS, rim_witness=witness(0.4)), SafetyState.ACTIVE,
+                         2 * HOLD) == HOLD
 
 
 def test_a_non_finite_per_wheel_estimate_faults() -> None:
@@ -441,17 +441,16 @@ def test_a_non_finite_per_wheel_estimate_faults() -> None:
 
 
 def test_rim_disagreement_only_derates_in_sensorless_mode() -> None:
-    x = healthy(request=SENSORLESS)
-    rig = active_rig(x)
-    ds = rig.run(healthy(request=SENSORLESS, rider_torque_est_nm=25.0), T(CFG.rim_disagree_s))
+    rig = active_rig(healthy(request=SENSORLESS))
+    ds = rig.run(healthy(request=SENSORLESS, rim_witness=witness(1.5, error_l=30.0)), 5)
     assert ds[-1].state == SafetyState.DEGRADED and ds[-1].assist_scale == CFG.rim_loss_scale
     assert not ds[-1].active_faults[0].latched
 
 
-def test_small_rim_disagreement_is_tolerated() -> None:
-    rig = active_rig()
-    ds = rig.run(healthy(rim_torque_l_nm=6.0, rim_torque_r_nm=6.0, rider_torque_est_nm=20.0), 2 * STARTUP)
-    assert {d.state for d in ds} == {SafetyState.ACTIVE}   # 8 N·m off, limit 10
+def test_a_rim_disagreement_of_a_stale_rim_is_left_to_the_stale_row() -> None:
+    rig = active_rig(healthy(speed_m_s=0.6))
+    d = rig.step(stale(NodeId.RIM_L, CFG.stale_periods, healthy(speed_m_s=0.6, rim_witness=witness(5.0))))
+    assert d.fault_code == FaultCode.STALE_RIM_L
 
 
 # --- plausibility, operator, limiter -------------------------------------------------------

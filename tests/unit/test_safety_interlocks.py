@@ -126,32 +126,32 @@ def test_downhill_needs_a_slope_and_motion_down_it() -> None:
     assert at(CFG.downhill_speed_m_s, -0.2) is None           # not faster than the bound
 
 
-def test_tip_over_phase_plane_line() -> None:
+def test_tip_over_zone_lines() -> None:
     at = lambda phi, rate, strict=False: detect_tip_over(  # noqa: E731
         ev(healthy(pitch_rad=phi, pitch_rate_rad_s=rate)), CFG, strict)
-    # On the line φ̂ + φ̇·T = φ_max: trips; just inside: not.
+    # Heading for the balance point: on the line φ̂ + φ̇·T = φ0 + margin while pitching up
+    # at least tip_min_rate_rad_s: trips; just inside it, or too slow: not.
     rate = 1.0
     phi = CFG.tip_pitch_rad - rate * CFG.tip_lookahead_s
     assert at(phi, rate) is not None and at(phi - 0.01, rate) is None
-    # Pitching down does not lower the present pitch.
-    assert at(CFG.tip_pitch_rad + 0.01, -2.0) is not None
+    slow = 0.9 * CFG.tip_min_rate_rad_s
+    assert at(CFG.tip_pitch_rad + 0.01, slow) is None        # a rider balancing at φ0
+    # The pitch itself past the balance point by tip_static_rad: trips, pitching down too.
+    static = CFG.tip_pitch_rad + CFG.tip_static_rad
+    assert at(static + 0.01, -2.0) is not None and at(static - 0.01, -2.0) is None
     assert at(0.0, CFG.tip_pitch_rate_rad_s) is not None
-    # Clear side: pitch below the limit minus the hysteresis, rate below half.
-    assert at(CFG.tip_pitch_rad - 0.5 * CFG.tip_hysteresis_rad, 0.0, True) is not None
+    # Clear side: limits lowered by the hysteresis, rates halved.
+    assert at(static - 0.5 * CFG.tip_hysteresis_rad, 0.0, True) is not None
     assert at(0.0, 0.6 * CFG.tip_pitch_rate_rad_s, True) is not None
-    assert at(CFG.tip_pitch_rad - CFG.tip_hysteresis_rad - 0.01, 0.0, True) is None
+    assert at(static - CFG.tip_hysteresis_rad - 0.01, 0.0, True) is None
 
 
 def test_rim_disagreement_ignores_stale_rims() -> None:
-    push = healthy(rider_torque_est_nm=40.0)
-    assert detect_rim_disagree(ev(push), CFG, False) is not None
-    assert detect_rim_disagree(ev(stale(NodeId.RIM_L, CFG.stale_periods, push)), CFG, False) is None
-    agree = healthy(rim_torque_l_nm=20.0, rim_torque_r_nm=19.0, rider_torque_est_nm=40.0)
-    assert detect_rim_disagree(ev(agree), CFG, False) is None
-    # Strict side is half the bound.
-    off = healthy(rim_torque_l_nm=10.0, rim_torque_r_nm=10.0, rider_torque_est_nm=27.0)   # 7 N·m
-    assert detect_rim_disagree(ev(off), CFG, False) is None
-    assert detect_rim_disagree(ev(off), CFG, True) is not None
+    from hfmcd.estimation.rim_witness import RimWitnessOutput
+    lying = healthy(rim_witness=RimWitnessOutput(0.0, 0.0, 40.0, 40.0, 6.0, 6.0, 3.0, 0.0, 0.0, 0.0, False))
+    assert detect_rim_disagree(ev(lying), CFG, False) is not None
+    assert detect_rim_disagree(ev(stale(NodeId.RIM_L, CFG.stale_periods, lying)), CFG, False) is None
+    assert detect_rim_disagree(ev(healthy(rider_torque_est_nm=40.0)), CFG, False) is None   # no witness
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])

@@ -42,13 +42,22 @@ NAMES = sorted(EVENTS)
 SCRIPT = st.lists(st.tuples(st.sampled_from(NAMES), st.integers(1, 120)), min_size=1, max_size=25)
 
 MODE_OF_STATE = {
-    SafetyState.STANDBY: MotorMode.DISABLED,
+    SafetyState.STANDBY: MotorMode.DAMPING,      # an assist mode is chosen: the chair is held
     SafetyState.ACTIVE: MotorMode.TORQUE,
     SafetyState.DEGRADED: MotorMode.TORQUE,
     SafetyState.SAFE_STOP: MotorMode.DAMPING,
-    SafetyState.FAULT: MotorMode.DISABLED,
-    SafetyState.ESTOP: MotorMode.DISABLED,
+    SafetyState.FAULT: MotorMode.DAMPING,
+    SafetyState.ESTOP: MotorMode.DAMPING,
 }
+
+
+def resting_mode(d: SafetyDecision, x) -> MotorMode:
+    """docs/safety.md, "Reactions": DISABLED only for a failed motor path or the mode OFF."""
+    if any(f.code.name in ("MOTOR_L_FAULT", "MOTOR_R_FAULT") for f in d.active_faults):
+        return MotorMode.DISABLED
+    if d.state == SafetyState.STANDBY and x.request.assist_mode == AssistMode.OFF:
+        return MotorMode.DISABLED
+    return MODE_OF_STATE[d.state]
 
 
 # What the rig's starting state (active_rig) last decided.
@@ -70,7 +79,12 @@ def play(script: list[tuple[str, int]]) -> tuple[Rig, list]:
 def check_invariants(prev: SafetyDecision, d: SafetyDecision, x) -> None:
     assert 0.0 <= d.assist_scale <= 1.0
     # SAFE_STOP ramps the assist out through the torque path, then damps
-    mode = MotorMode.TORQUE if d.state == SafetyState.SAFE_STOP and d.assist_scale > 0.0 else MODE_OF_STATE[d.state]
+    if d.state in (SafetyState.ACTIVE, SafetyState.DEGRADED):
+        mode = MotorMode.TORQUE
+    elif d.state == SafetyState.SAFE_STOP and d.assist_scale > 0.0:
+        mode = MotorMode.TORQUE
+    else:
+        mode = resting_mode(d, x)
     assert d.motor_mode == (MotorMode.CLEAR_FAULT if d.requests_clear_fault else mode)
     if d.state in (SafetyState.STANDBY, SafetyState.FAULT, SafetyState.ESTOP):
         assert d.assist_scale == 0.0
@@ -107,7 +121,7 @@ def test_invariants_hold_for_any_fault_sequence(script: list[tuple[str, int]]) -
 def test_every_state_is_reachable_by_the_alphabet() -> None:
     # Otherwise the property test above would check less than it claims.
     seen = set()
-    for script in ([("flat_battery", 400), ("healthy", 600)], [("wheelie", 10)], [("imu_silent", 300)],
+    for script in ([("flat_battery", 400), ("healthy", 600)], [("wheelie", 30)], [("imu_silent", 300)],
                    [("passive", 5)], [("healthy", 5)]):
         rig, _ = play(script)
         seen |= {d.state for d in rig.decisions}

@@ -68,7 +68,8 @@ def test_reset_at_standstill_clears_sends_clear_fault_and_restarts() -> None:
     assert d.active_faults == () and d.assist_scale == 0.0
     sent = [d] + rig.run(press(), CFG.clear_fault_repeat)   # holding the button: no second reset
     assert [x.requests_clear_fault for x in sent] == [True] * CFG.clear_fault_repeat + [False]
-    assert [x.motor_mode for x in sent] == [MotorMode.CLEAR_FAULT] * CFG.clear_fault_repeat + [MotorMode.DISABLED]
+    # then STANDBY with an assist mode chosen: the motors hold the chair while it re-arms
+    assert [x.motor_mode for x in sent] == [MotorMode.CLEAR_FAULT] * CFG.clear_fault_repeat + [MotorMode.DAMPING]
     # Start-up again once the motors have had the grace time to confirm.
     n = rig.run_until(HEALTHY, SafetyState.ACTIVE, GRACE + STARTUP)
     assert n == GRACE + STARTUP - 1 - CFG.clear_fault_repeat
@@ -121,7 +122,8 @@ def test_estop_reset_needs_the_pitch_well_clear() -> None:
     rig = active_rig()
     rig.run(healthy(pitch_rad=0.35), T(CFG.tip_onset_s))
     assert rig.decisions[-1].state == SafetyState.ESTOP
-    near = healthy(pitch_rad=CFG.tip_pitch_rad - 0.5 * CFG.tip_hysteresis_rad)   # under the trip, not clear
+    # past the balance point, under the static trip, not clear
+    near = healthy(pitch_rad=CFG.tip_pitch_rad + CFG.tip_static_rad - 0.5 * CFG.tip_hysteresis_rad)
     rig.run(near, STANDSTILL)
     d = rig.step(press(near))
     assert d.state == SafetyState.ESTOP and d.reason.startswith("reset refused: cause persists: tip-over zone")
@@ -169,4 +171,4 @@ def test_a_fault_during_a_safe_stop_cuts_the_ramp() -> None:
     rig.run(stale(NodeId.IMU, CFG.stale_periods + 1), 20)
     assert 0.0 < rig.decisions[-1].assist_scale < 1.0
     d = rig.step(stale(NodeId.IMU, 50, healthy(bus_state=BusState.BUS_OFF)))
-    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.FAULT, 0.0, MotorMode.DISABLED)
+    assert (d.state, d.assist_scale, d.motor_mode) == (SafetyState.FAULT, 0.0, MotorMode.DAMPING)

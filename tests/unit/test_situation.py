@@ -166,7 +166,8 @@ def test_through_the_observer(situation):
     ({"dt": 0.0}, "dt"),
     ({"filter_tau_s": 0.0}, "filter_tau_s"),
     ({"level_exit_rad": 0.01}, "level_exit_rad"),    # below level_enter_rad
-    ({"match_rel": 2.0}, "match_rel"),
+    ({"mass_low": 2.0}, "mass_low"),
+    ({"mass_high": 0.5}, "mass_high"),
     ({"settle_s": -1.0}, "settle_s"),
     ({"chair": None}, "chair"),
 ])
