@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import NamedTuple
 
 from hfmcd.errors import ParameterError
 
@@ -191,3 +192,20 @@ class TickInput:
     bus_state: BusState = BusState.ERROR_ACTIVE
     consecutive_overruns: int = 0
     request: OperatorRequest = field(default_factory=OperatorRequest)
+
+
+class RimWitnessOutput(NamedTuple):
+    """What the rim witness (:mod:`hfmcd.estimation.rim_witness`) says each period; the
+    rim-disagreement interlock reads it (N·m, kg)."""
+
+    expected_l_nm: float        # what the witness expects the rim sensor to read
+    expected_r_nm: float
+    error_l_nm: float           # τ_rim − expected, low-passed over error_time_s
+    error_r_nm: float
+    tol_l_nm: float
+    tol_r_nm: float
+    level: float                # max(S_l, S_r) / budget: trips at 1
+    assist_l_nm: float          # the rim torque the assist may act on
+    assist_r_nm: float
+    mass_offset_kg: float       # ΔM̂
+    suspect: bool               # a rate beyond a hand's was seen lately

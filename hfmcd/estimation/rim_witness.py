@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from hfmcd.estimation.disturbance_observer import DisturbanceObserver, DisturbanceObserverState
-from hfmcd.types import GRAVITY_M_S2, require_positive, require_range
+from hfmcd.types import GRAVITY_M_S2, RimWitnessOutput, require_positive, require_range
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,20 +114,6 @@ class RimWitnessState(NamedTuple):
     follow_r: float = 0.0
     pitch_acc: DisturbanceObserverState | None = None   # φ̈ through Q(s)
     quiet: int = 0              # periods left in which nothing accumulates
-
-
-class RimWitnessOutput(NamedTuple):
-    expected_l_nm: float        # what the witness expects the rim sensor to read
-    expected_r_nm: float
-    error_l_nm: float           # τ_rim − expected, low-passed over error_time_s
-    error_r_nm: float
-    tol_l_nm: float
-    tol_r_nm: float
-    level: float                # max(S_l, S_r) / budget: trips at 1
-    assist_l_nm: float          # the rim torque the assist may act on
-    assist_r_nm: float
-    mass_offset_kg: float       # ΔM̂
-    suspect: bool               # a rate beyond a hand's was seen lately
 
 
 def _smaller(a: float, b: float) -> float:

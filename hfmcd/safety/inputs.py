@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hfmcd.errors import ParameterError
-from hfmcd.estimation.rim_witness import RimWitnessOutput
+from hfmcd.types import RimWitnessOutput
 from hfmcd.types import NODE_COUNT, BusState, MotorState, OperatorRequest, TickInput
 
 NEVER_SEEN = 1_000_000  # ticks_since_valid of a node that never sent a valid sample

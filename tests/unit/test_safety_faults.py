@@ -11,7 +11,7 @@ import math
 import pytest
 
 from test_safety_support import CFG, HEALTHY, Rig, T, active_rig, codes, healthy, rejected, request, stale
-from hfmcd.estimation.rim_witness import RimWitnessOutput
+from hfmcd.types import RimWitnessOutput
 from hfmcd.safety import FaultCode
 from hfmcd.types import AssistMode, BusState, MotorMode, MotorState, NodeId, SafetyState
 

@@ -147,7 +147,7 @@ def test_tip_over_zone_lines() -> None:
 
 
 def test_rim_disagreement_ignores_stale_rims() -> None:
-    from hfmcd.estimation.rim_witness import RimWitnessOutput
+    from hfmcd.types import RimWitnessOutput
     lying = healthy(rim_witness=RimWitnessOutput(0.0, 0.0, 40.0, 40.0, 6.0, 6.0, 3.0, 0.0, 0.0, 0.0, False))
     assert detect_rim_disagree(ev(lying), CFG, False) is not None
     assert detect_rim_disagree(ev(stale(NodeId.RIM_L, CFG.stale_periods, lying)), CFG, False) is None
