@@ -61,8 +61,14 @@ def read_dbc(path: str | Path | None = None) -> DbcSource:
     return parse_dbc(text, origin)
 
 
+# Warnings about the running code or the process, not about the DBC's text: a file the
+# garbage collector closes during the parse (ResourceWarning), a library's deprecations.
+_NOT_ABOUT_THE_DBC = (ResourceWarning, DeprecationWarning, PendingDeprecationWarning, ImportWarning)
+
+
 def parse_dbc(text: str, origin: str = "<string>") -> DbcSource:
-    """Parse DBC text strictly (cantools ``strict=True``, warnings are errors)."""
+    """Parse DBC text strictly (cantools ``strict=True``; a warning about the DBC is an
+    error, one about the process, say a ResourceWarning of an unrelated file, is passed on)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -70,8 +76,12 @@ def parse_dbc(text: str, origin: str = "<string>") -> DbcSource:
         except Exception as exc:  # cantools raises several unrelated types on bad input
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ProtocolError(f"{origin}: not a valid DBC: {first}") from exc
-    if caught:
-        raise ProtocolError(f"{origin}: cantools warns: {caught[0].message}")
+    about_dbc = [w for w in caught if not issubclass(w.category, _NOT_ABOUT_THE_DBC)]
+    for w in caught:
+        if issubclass(w.category, _NOT_ABOUT_THE_DBC):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    if about_dbc:
+        raise ProtocolError(f"{origin}: cantools warns: {about_dbc[0].message}")
     if not db.messages:
         raise ProtocolError(f"{origin}: the DBC defines no messages")
     return DbcSource(origin=origin, text=text, database=db)

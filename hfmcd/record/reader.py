@@ -138,7 +138,11 @@ class RecordReader:
         self._full: _Pass | None = None   # the last complete pass that read every chunk
         self._pass = _Pass()
         self._channels: dict[int, str] = {}
-        self._check_start()
+        try:
+            self._check_start()
+        except BaseException:
+            self.close()       # a refused file is closed at once, not left to the collector
+            raise
 
     # ---------------------------------------------------------------- damage
 
@@ -235,6 +239,7 @@ class RecordReader:
         return self
 
     def close(self) -> None:
+        """Close the file if this reader opened it (a stream passed in stays open)."""
         if self._owns:
             self._file.close()
 
