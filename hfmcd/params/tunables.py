@@ -29,6 +29,8 @@ TUNABLES = Schema([
     _p("realtime.gc_freeze", bool, True, None, None, "", "freeze the garbage collector's start-up objects and collect rarely", R),
     _p("bus.bitrate", int, 1_000_000, 125_000, 1_000_000, "bit/s", "CAN bitrate the bus runs at (for the bus-load check)", R),
     _p("bus.health_timeout_s", float, 0.35, 0.05, 2.0, "s", "motor health frames (10 Hz) older than this are stale", R),
+    _p("record.max_total_mb", int, 2048, 16, 10_000_000, "MiB", "records kept at most: the oldest finished ones are deleted beyond it (docs/record.md)", R),
+    _p("record.max_age_days", float, 30.0, 0.01, 3650.0, "days", "finished records older than this are deleted (docs/record.md)", R),
     # chair model -------------------------------------------------------------------------
     _p("chair.wheel_radius_m", float, 0.30, 0.1, 0.5, "m", "drive wheel radius r"),
     _p("chair.track_m", float, 0.56, 0.3, 1.0, "m", "distance between the drive wheels"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,6 +14,11 @@ from hfmcd.record.mcapfile import COMPRESSIONS
 
 KIB = 1024
 MIB = 1024 * KIB
+DAY_S = 86400.0
+# The budget holds at least this many files, so that rotating never deletes the only one
+# finished before the current: the budget is at most a file's size from being full.
+MIN_FILES_IN_BUDGET = 4
+DEFAULT_MAX_FILE_BYTES = 256 * MIB
 
 
 @dataclass(frozen=True)
@@ -24,6 +30,12 @@ class RecorderConfig:
         of this run).
     max_file_bytes, max_file_age_s: a file is finished and the next one begun at the first
         chunk boundary past either limit.
+    max_total_bytes, max_age_s: the budget of the directory (None: no limit). The oldest
+        finished records are deleted while all of them and the file being written exceed
+        max_total_bytes, and any finished record older than max_age_s (its modification
+        time by the wall clock); never the file being written
+        (:mod:`hfmcd.record.retention`). max_total_bytes must hold at least
+        MIN_FILES_IN_BUDGET files of max_file_bytes.
     chunk_size: uncompressed bytes per MCAP chunk. Small chunks lose little on power loss
         (a chunk is the unit a cut-off file gives back) and cost the writer process only.
     compression: "zstd", "lz4" or "none", per chunk.
@@ -50,7 +62,7 @@ class RecorderConfig:
 
     directory: str | os.PathLike[str]
     prefix: str = "hfmcd"
-    max_file_bytes: int = 256 * MIB
+    max_file_bytes: int = DEFAULT_MAX_FILE_BYTES
     max_file_age_s: float = 3600.0
     chunk_size: int = 64 * KIB
     compression: str = "zstd"
@@ -58,6 +70,8 @@ class RecorderConfig:
     flush_interval_s: float = 1.0
     sync_interval_s: float | None = 1.0
     retry_interval_s: float = 5.0
+    max_total_bytes: int | None = None
+    max_age_s: float | None = None
     writer_cpus: tuple[int, ...] | None = None
     wait_when_full_s: float = 0.0
 
@@ -72,6 +86,12 @@ class RecorderConfig:
         _positive("max_file_age_s", self.max_file_age_s)
         _positive("flush_interval_s", self.flush_interval_s)
         _positive("retry_interval_s", self.retry_interval_s)
+        total = self.max_total_bytes
+        if total is not None and (type(total) is not int or not MIN_FILES_IN_BUDGET * self.max_file_bytes <= total):
+            raise ParameterError("max_total_bytes", total, f"must be None or an int of at least {MIN_FILES_IN_BUDGET} "
+                                 f"times max_file_bytes ({MIN_FILES_IN_BUDGET * self.max_file_bytes} bytes)")
+        if self.max_age_s is not None:
+            _positive("max_age_s", self.max_age_s)
         if self.sync_interval_s is not None:
             _positive("sync_interval_s", self.sync_interval_s)
         w = self.wait_when_full_s
@@ -100,3 +120,13 @@ def _positive(name: str, value: object) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
     if not ok:
         raise ParameterError(name, value, "must be a finite number of seconds > 0")
+
+
+def retention_from_params(params: Mapping[str, Any]) -> dict[str, Any]:
+    """RecorderConfig's budget from the parameters ``record.max_total_mb`` (MiB) and
+    ``record.max_age_days``: ``max_total_bytes``, ``max_age_s``, and ``max_file_bytes`` made
+    small enough that the budget holds MIN_FILES_IN_BUDGET files (at least 64 KiB)."""
+    total = int(params["record.max_total_mb"]) * MIB
+    file_bytes = max(64 * KIB, min(DEFAULT_MAX_FILE_BYTES, total // MIN_FILES_IN_BUDGET))
+    return {"max_total_bytes": total, "max_age_s": float(params["record.max_age_days"]) * DAY_S,
+            "max_file_bytes": file_bytes}

@@ -33,7 +33,9 @@ class McapFile:
     ``McapFile(path_or_stream, metadata=..., chunk_size=..., compression=...)`` opens a path
     exclusively (an existing file is never overwritten: FileExistsError) or writes to a
     binary stream, writes the header and `metadata`, and registers every channel. OSError
-    from the file passes through; the caller decides what a failed file means.
+    from the file passes through; the caller decides what a failed file means. A path whose
+    header cannot be written (a full disk) is removed again before the error is raised, so
+    a failed start never leaves an empty or header-only file behind.
     """
 
     def __init__(
@@ -76,7 +78,10 @@ class McapFile:
             self._file.flush()
         except BaseException:
             self.abandon()
+            if self.path is not None:
+                _remove(self.path)
             raise
+        self.start_bytes = self._file.tell()   # header, metadata, schemas: before any chunk
         self.messages = 0
         self.unflushed = 0
 
@@ -121,7 +126,8 @@ class McapFile:
         return size
 
     def abandon(self) -> None:
-        """Close without finishing (after a write error): what reached the file stays."""
+        """Close without finishing (after a write error): what reached the file stays
+        (see :meth:`holds_chunks` to tell whether that is worth keeping)."""
         if not self._owns_file:
             return
         try:
@@ -132,3 +138,20 @@ class McapFile:
             raw = getattr(self._file, "raw", None)
             if isinstance(raw, io.FileIO) and not raw.closed:
                 raw.close()
+
+    def holds_chunks(self) -> bool:
+        """Whether anything past the header reached the file (call after closing it):
+        False for a file that failed before its first chunk, which holds no record."""
+        if self.path is None:
+            return True
+        try:
+            return os.stat(self.path).st_size > self.start_bytes
+        except OSError:
+            return False
+
+
+def _remove(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass        # never created, or already gone: nothing is left behind either way

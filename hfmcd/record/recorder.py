@@ -15,7 +15,11 @@ go in part, and its rest is sent before anything else, so the stream never loses
 Status flows back through shared memory (:class:`~hfmcd.record.transport.StatusBlock`).
 
 Nothing in ``write*`` raises: a message that cannot be pickled, an unknown channel, a dead
-writer are counted and reported in :meth:`Recorder.stats`.
+writer are counted and reported in :meth:`Recorder.stats`. A writer process that dies is
+started again by the next write after :data:`RESTART_DELAYS_S` (longer each time), at most
+``len(RESTART_DELAYS_S)`` times in a recorder's life; the records meanwhile are dropped
+and counted, and ``stats().restarts`` says how often it happened. The new writer begins a
+new file; the counts of ``stats()`` go on from the dead one's.
 
 One thread writes: ``write``, ``write_batch`` and ``update_metadata`` are called from the
 loop's thread only (a lock would let another thread, waiting for the GIL, hold up the
@@ -55,6 +59,11 @@ from hfmcd.record.transport import (
 )
 from hfmcd.types import TickInput
 
+# Delay before each restart of a dead writer, from its death (s); one restart per entry.
+# Starting a writer costs the loop one fork/exec and the configuration frame (measured:
+# docs/record.md); a writer that keeps dying is given up on rather than restarted forever.
+RESTART_DELAYS_S = (1.0, 2.0, 4.0, 8.0, 16.0)
+
 _tick_to_tuple = TICK_INPUT_CODEC.to_tuple
 _pack_header = FRAME_HEADER.pack
 _dumps = pickle.dumps
@@ -68,7 +77,10 @@ class RecorderStats:
     by channel in dropped_by_channel. rejected: messages refused as malformed (unknown
     channel, unpicklable, no JSON form), last_error says why. bytes/files/current_path: the
     files written. fault: the current fault (None when writing), last_fault and
-    fault_count its history. running: the writer process is alive.
+    fault_count its history. running: the writer process is alive. restarts: how often a
+    dead writer process was started again (at most len(RESTART_DELAYS_S)). deleted_files,
+    deleted_bytes: old records deleted to keep the budget; retention_error: the last
+    deletion that failed.
     """
 
     written: int = 0
@@ -84,6 +96,10 @@ class RecorderStats:
     fault_count: int = 0
     queue_capacity_bytes: int = 0
     running: bool = False
+    restarts: int = 0
+    deleted_files: int = 0
+    deleted_bytes: int = 0
+    retention_error: str | None = None
 
 
 def _set_pipe_size(fd: int, wanted: int) -> int:
@@ -109,28 +125,113 @@ def _deprioritise(pid: int) -> None:
         pass
 
 
+@dataclass
+class _Writer:
+    """One writer process and its two channels (the pipe's write end, the status block)."""
+
+    proc: subprocess.Popen[bytes]
+    fd: int
+    status: StatusBlock
+    capacity: int
+    fd_open: bool = True
+
+    def close_fd(self) -> None:
+        """Close the pipe's write end once (its number may be reused afterwards)."""
+        if self.fd_open:
+            self.fd_open = False
+            try:
+                os.close(self.fd)
+            except OSError:
+                pass
+
+
+def _spawn(config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> _Writer:
+    """Start a writer process and hand it its configuration (the pipe is empty, so the
+    frame goes in at once). Raises RecordError if the process cannot be started."""
+    status = StatusBlock.create()
+    read_fd, write_fd = os.pipe()
+    capacity = _set_pipe_size(write_fd, config.queue_capacity_bytes)
+    env = dict(os.environ)
+    package_root = str(Path(hfmcd.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hfmcd.record.writer", "--status-fd", str(status.fd)],
+            stdin=read_fd,
+            stdout=subprocess.DEVNULL,
+            pass_fds=(status.fd,),
+            start_new_session=True,
+            env=env,
+        )
+    except OSError as exc:
+        os.close(write_fd)
+        status.close()
+        raise RecordError(f"cannot start the record writer ({sys.executable}): {exc}") from exc
+    finally:
+        os.close(read_fd)
+    _deprioritise(proc.pid)
+    w = _Writer(proc, write_fd, status, capacity)
+    try:
+        write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": dict(meta)}))
+    except OSError as exc:
+        _end(w, timeout_s=1.0)
+        raise RecordError(f"record writer did not take its configuration: {exc}") from exc
+    os.set_blocking(write_fd, False)
+    return w
+
+
+def _end(w: _Writer, timeout_s: float) -> None:
+    """Close the pipe (the writer then finishes its file) and join the process: terminated
+    after `timeout_s`, killed 3 s later. The status block stays readable."""
+    w.close_fd()
+    try:
+        w.proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        w.proc.terminate()
+        try:
+            w.proc.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            w.proc.kill()
+            w.proc.wait()
+
+
+# Counters of a writer's status that go on across a restart (summed over the writers).
+_SUMMED = ("written", "dropped_in_writer", "rejected", "bytes", "files", "fault_count",
+           "deleted_files", "deleted_bytes")
+
+
 class Recorder:
     """Records to MCAP from the loop without ever blocking it. Create with :meth:`start`."""
 
-    def __init__(self, proc: subprocess.Popen[bytes], fd: int, status: StatusBlock, capacity: int,
-                 wait_when_full_s: float = 0.0) -> None:
-        self._proc = proc
-        self._wait_s = float(wait_when_full_s)
+    def __init__(self, writer: _Writer, config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> None:
+        self._w = writer
+        self._proc = writer.proc
+        self._fd = writer.fd
+        self._status = writer.status
+        self._capacity = writer.capacity
+        self._config = config
+        self._meta = {k: dict(v) for k, v in meta.items()}   # what a restarted writer is given
+        self._wait_s = float(config.wait_when_full_s)
         self._stalled = False        # a wait ran out: no more waiting until the writer catches up
-        self._fd = fd
-        self._status = status
-        self._capacity = capacity
         self._pending: memoryview | None = None
-        self._offered = 0
+        self._offered = 0            # records offered to the current writer
         self._dropped = 0
         self._dropped_by_channel: collections.Counter[str] = collections.Counter()
         self._rejected = 0
         self._last_error: str | None = None
         self._fault: str | None = None
+        self._last_loss: str | None = None
+        self._losses = 0
         self._down = False
         self._closed = False
         self._final: RecorderStats | None = None
         self._child: dict[str, Any] = {}
+        self._base: collections.Counter[str] = collections.Counter()     # of the dead writers
+        self._base_by_channel: collections.Counter[str] = collections.Counter()
+        self._dead: list[_Writer] = []
+        self._restarts = 0
+        self._restart_at: float | None = None
+        self._dropped_at_start = 0
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -149,35 +250,8 @@ class Recorder:
         cannot be started at all.
         """
         meta = check_metadata(metadata or {})
-        status = StatusBlock.create()
-        read_fd, write_fd = os.pipe()
-        capacity = _set_pipe_size(write_fd, config.queue_capacity_bytes)
-        env = dict(os.environ)
-        package_root = str(Path(hfmcd.__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-        try:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "hfmcd.record.writer", "--status-fd", str(status.fd)],
-                stdin=read_fd,
-                stdout=subprocess.DEVNULL,
-                pass_fds=(status.fd,),
-                start_new_session=True,
-                env=env,
-            )
-        except OSError as exc:
-            os.close(write_fd)
-            status.close()
-            raise RecordError(f"cannot start the record writer ({sys.executable}): {exc}") from exc
-        finally:
-            os.close(read_fd)
-        _deprioritise(proc.pid)
-        self = cls(proc, write_fd, status, capacity, config.wait_when_full_s)
-        try:
-            write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": meta}))
-        except OSError as exc:
-            self.close(timeout_s=1.0)
-            raise RecordError(f"record writer did not take its configuration: {exc}") from exc
-        os.set_blocking(write_fd, False)
+        self = cls(_spawn(config, meta), config, meta)
+        proc, status = self._proc, self._status
         deadline = time.monotonic() + start_timeout_s
         while True:
             child = status.read() or {}
@@ -208,18 +282,12 @@ class Recorder:
             except OSError:
                 pass
             self._pending = None
-        os.close(self._fd)
-        try:
-            self._proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+        _end(self._w, timeout_s)
+        for w in self._dead:
+            _end(w, 0.0)
         self._final = self.stats()
-        self._status.close()
+        for w in (*self._dead, self._w):
+            w.status.close()
         return self._final
 
     def __enter__(self) -> Recorder:
@@ -230,8 +298,36 @@ class Recorder:
 
     @property
     def pid(self) -> int:
-        """Process id of the writer."""
+        """Process id of the current writer."""
         return self._proc.pid
+
+    def _restart(self) -> None:
+        """Start a new writer in place of the dead one (loop thread, from a write)."""
+        self._restart_at = None
+        self._restarts += 1
+        old = self._w
+        child = old.status.read() or self._child
+        for key in _SUMMED:
+            self._base[key] += int(child.get(key, 0) or 0)
+        self._base_by_channel.update(child.get("dropped_by_channel", {}))
+        # what the dead writer never read from the pipe (its last status is at most 0.1 s old)
+        unread = self._offered - (self._dropped - self._dropped_at_start) - int(child.get("received", 0))
+        self._base["dropped_in_writer"] += max(0, unread)
+        self._child = {}
+        self._dead.append(old)
+        old.close_fd()
+        try:
+            w = _spawn(self._config, self._meta)
+        except RecordError as exc:
+            self._loss(f"{exc}; restart {self._restarts} of {len(RESTART_DELAYS_S)} failed")
+            return
+        self._w, self._proc, self._fd, self._status, self._capacity = w, w.proc, w.fd, w.status, w.capacity
+        self._pending = None
+        self._offered = 0
+        self._dropped_at_start = self._dropped
+        self._down = False
+        self._fault = None
+        _say(f"started a new record writer (pid {w.proc.pid}, restart {self._restarts} of {len(RESTART_DELAYS_S)})")
 
     # ---------------------------------------------------------------- hot path
 
@@ -278,10 +374,13 @@ class Recorder:
         except ValueError as exc:
             self._reject(str(exc), ())
             return False
+        self._meta[name] = entry[name]
         frame = encode_frame(KIND_METADATA, self._offered, (name, entry[name]))
         return self._send(frame)
 
     def _send_records(self, records: tuple[tuple[str, int, Any], ...]) -> bool:
+        if self._down and self._restart_at is not None and time.monotonic() >= self._restart_at:
+            self._restart()
         offered = self._offered
         self._offered = offered + len(records)
         if self._down:
@@ -360,38 +459,66 @@ class Recorder:
         self._last_error = message[:500]
 
     def _lost(self, message: str) -> None:
+        """The writer process is gone: drop from now on, and plan its restart."""
+        if self._down:
+            return              # already known (stats() and a write may both notice)
         self._down = True
         code = self._proc.poll()
-        self._fault = message if code is None else f"{message} (exit status {code})"
+        self._loss(message if code is None else f"{message} (exit status {code})")
+
+    def _loss(self, message: str) -> None:
+        self._losses += 1
+        if self._restarts < len(RESTART_DELAYS_S):
+            delay = RESTART_DELAYS_S[self._restarts]
+            self._restart_at = time.monotonic() + delay
+            message += f"; restarting it in {delay:g} s ({self._restarts + 1} of {len(RESTART_DELAYS_S)})"
+        else:
+            message += f"; restarted {self._restarts} times already, not again"
+        self._fault = self._last_loss = message
+        _say(message)
 
     # ---------------------------------------------------------------- status
 
     def stats(self) -> RecorderStats:
-        """A snapshot of the counters, merged from this process and the writer's status."""
+        """A snapshot of the counters, merged from this process and the writers' status
+        (the current one's and the dead ones' before a restart)."""
         if self._final is not None:
             return self._final
-        child = self._status.read()
-        if child is not None:
+        status = self._status
+        child = status.read()
+        if child is not None and status is self._status:   # not the dead writer's, read across a restart
             self._child = child
         child = self._child
         running = self._proc.poll() is None
         if not running and not self._closed and not self._down:
             self._lost(f"record writer process exited (status {self._proc.returncode})")
+
+        def total(key: str) -> int:
+            return self._base[key] + int(child.get(key, 0) or 0)
+
         by_channel = collections.Counter(self._dropped_by_channel)
+        by_channel.update(self._base_by_channel)
         by_channel.update(child.get("dropped_by_channel", {}))
-        last_error = self._last_error or child.get("last_error")
         return RecorderStats(
-            written=child.get("written", 0),
-            dropped=self._dropped + child.get("dropped_in_writer", 0),
+            written=total("written"),
+            dropped=self._dropped + total("dropped_in_writer"),
             dropped_by_channel=dict(by_channel),
-            rejected=self._rejected + child.get("rejected", 0),
-            last_error=last_error,
-            bytes=child.get("bytes", 0),
-            files=child.get("files", 0),
+            rejected=self._rejected + total("rejected"),
+            last_error=self._last_error or child.get("last_error"),
+            bytes=total("bytes"),
+            files=total("files"),
             current_path=child.get("current_path"),
             fault=self._fault or child.get("fault"),
-            last_fault=self._fault or child.get("last_fault"),
-            fault_count=child.get("fault_count", 0) + (1 if self._fault else 0),
+            last_fault=self._fault or child.get("last_fault") or self._last_loss,
+            fault_count=total("fault_count") + self._losses,
             queue_capacity_bytes=self._capacity,
             running=running,
+            restarts=self._restarts,
+            deleted_files=total("deleted_files"),
+            deleted_bytes=total("deleted_bytes"),
+            retention_error=child.get("retention_error"),
         )
+
+
+def _say(message: str) -> None:
+    print(f"hfmcd record: {message}", file=sys.stderr, flush=True)

@@ -18,8 +18,13 @@ frame.
 Faults: an OSError from the file system (directory unwritable, disk full, EIO) is reported
 in the status as ``fault`` with the path and the error, counted, and never stops the
 writer: it keeps draining the pipe (so the loop's writes keep succeeding), counts those
-records as dropped, and tries a new file every ``retry_interval_s``. Records it cannot
-encode are refused one by one and counted, naming channel and reason.
+records as dropped, and tries a new file every ``retry_interval_s``. A file that failed
+before its first chunk reached the disk holds no record and is removed, so a full disk
+leaves no empty files however long it stays full. Records it cannot encode are refused
+one by one and counted, naming channel and reason.
+
+Budget: the directory is kept within ``max_total_bytes`` and ``max_age_s`` by deleting the
+oldest finished records (:mod:`hfmcd.record.retention`), checked after every batch.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from hfmcd.record.channels import CAN_RX, CAN_TX, TICK, can_frame_object
 from hfmcd.record.codec import TICK_INPUT_CODEC, encode_json, encode_plain_json, jsonable
 from hfmcd.record.config import RecorderConfig
 from hfmcd.record.mcapfile import McapFile
+from hfmcd.record.retention import Retention
 from hfmcd.record.transport import (
     KIND_CONFIG,
     KIND_METADATA,
@@ -145,6 +151,8 @@ class RecordWriter:
         self._wall = wall_clock
         self._monotonic_ns = monotonic_ns
         self._syncer = _Syncer() if fsync and config.sync_interval_s is not None else None
+        self.retention = Retention(os.fspath(config.directory), config.prefix, config.max_total_bytes,
+                                   config.max_age_s, wall_clock, log=_say)
         self.file: McapFile | None = None
         self.written = 0
         self.dropped_by_channel: collections.Counter[str] = collections.Counter()
@@ -197,6 +205,7 @@ class RecordWriter:
             self._file_written += 1
         if self.file is not None and self.file.tell() >= self.config.max_file_bytes:
             self._rotate(now)
+        self._keep_budget(now)
 
     def handle_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Replace one metadata record for later files, and add it to the current file."""
@@ -245,6 +254,11 @@ class RecordWriter:
             return
         if self.file.messages and now - self._opened_at >= cfg.max_file_age_s:
             self._rotate(now)
+        self._keep_budget(now)
+
+    def _keep_budget(self, now: float) -> None:
+        f = self.file
+        self.retention.enforce(f.path if f is not None else None, _size_or_zero(f) if f is not None else 0, now)
 
     # ---------------------------------------------------------------- files
 
@@ -293,8 +307,11 @@ class RecordWriter:
         self._file_written = 0
         self._file_dropped = 0
         if self.fault is not None:
-            print(f"hfmcd record: recovered, writing {path}", file=sys.stderr, flush=True)
+            _say(f"recovered, writing {path}")
         self.fault = None
+        if self.retention.enabled:
+            self.retention.scan(path, now)
+            self._keep_budget(now)
 
     def _finish_file(self) -> None:
         f = self.file
@@ -308,10 +325,34 @@ class RecordWriter:
             "closed_utc": datetime.fromtimestamp(self._wall(), tz=timezone.utc).isoformat(),
         }
         try:
-            self.bytes_closed += f.finish(end)
+            size = f.finish(end)
         except OSError as exc:
-            f.abandon()
+            self._give_up(f)
             self._fail(describe_os_error(exc, f"cannot finish {f.path}"), self._clock())
+            return
+        self.bytes_closed += size
+        if f.path is not None:
+            self.retention.add_finished(f.path, size)
+
+    def _give_up(self, f: McapFile) -> None:
+        """Close a failed file: kept with its complete chunks, or removed if it has none."""
+        self.bytes_closed += _size_or_zero(f)
+        f.abandon()
+        if f.path is None:
+            return
+        if f.holds_chunks():
+            try:
+                self.retention.add_finished(f.path, os.stat(f.path).st_size)
+            except OSError:
+                pass
+            return
+        try:
+            os.unlink(f.path)
+        except OSError:
+            pass
+        else:
+            self.paths.remove(f.path)
+            self.files -= 1
 
     def _rotate(self, now: float) -> None:
         self._finish_file()
@@ -320,11 +361,10 @@ class RecordWriter:
 
     def _fail(self, message: str, now: float) -> None:
         if self.file is not None:
-            self.bytes_closed += _size_or_zero(self.file)
-            self.file.abandon()
-            self.file = None
+            f, self.file = self.file, None
+            self._give_up(f)
         if message != self.fault:
-            print(f"hfmcd record fault: {message}", file=sys.stderr, flush=True)
+            _say(f"fault: {message}")
         self.fault = message
         self.last_fault = message
         self.fault_count += 1
@@ -335,6 +375,7 @@ class RecordWriter:
         if self.closed:
             return
         self._finish_file()
+        self._keep_budget(self._clock())
         if self._syncer is not None:
             self._syncer.stop()
         self.closed = True
@@ -358,7 +399,12 @@ class RecordWriter:
             "fault": self.fault,
             "last_fault": self.last_fault,
             "fault_count": self.fault_count,
+            **self.retention.status(),
         }
+
+
+def _say(message: str) -> None:
+    print(f"hfmcd record: {message}", file=sys.stderr, flush=True)
 
 
 def _size_or_zero(f: McapFile) -> int:

@@ -34,6 +34,7 @@ from hfmcd.params.mapping import core_config, is_calibrated
 from hfmcd.params.schema import ParamSet
 from hfmcd.protocol import Codec, bus_load
 from hfmcd.record import Recorder, RecorderConfig, standard_metadata
+from hfmcd.record.config import retention_from_params
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
@@ -207,7 +208,8 @@ class Session:
                 wait_s = 5.0 if sim and not opt.sim_realtime else 0.0
                 self.recorder = Recorder.start(RecorderConfig(directory=opt.record_dir,
                                                               writer_cpus=writer_cpus(opt.realtime),
-                                                              wait_when_full_s=wait_s), meta)
+                                                              wait_when_full_s=wait_s,
+                                                              **retention_from_params(params)), meta)
             if sim:
                 from hfmcd.runtime.simworld import SimulatedChair
 
