@@ -16,10 +16,12 @@ Status flows back through shared memory (:class:`~hfmcd.record.transport.StatusB
 
 Nothing in ``write*`` raises: a message that cannot be pickled, an unknown channel, a dead
 writer are counted and reported in :meth:`Recorder.stats`. A writer process that dies is
-started again by the next write after :data:`RESTART_DELAYS_S` (longer each time), at most
-``len(RESTART_DELAYS_S)`` times in a recorder's life; the records meanwhile are dropped
-and counted, and ``stats().restarts`` says how often it happened. The new writer begins a
-new file; the counts of ``stats()`` go on from the dead one's.
+started again, :data:`RESTART_DELAYS_S` after its death (longer each time), at most
+``len(RESTART_DELAYS_S)`` times in a recorder's life: the first write after the delay
+starts it in a helper thread (the fork/exec waits for the child), a later write swaps it
+in. The records meanwhile are dropped and counted, and ``stats().restarts`` says how often
+it happened. The new writer begins a new file; the counts of ``stats()`` go on from the
+dead one's.
 
 One thread writes: ``write``, ``write_batch`` and ``update_metadata`` are called from the
 loop's thread only (a lock would let another thread, waiting for the GIL, hold up the
@@ -36,6 +38,7 @@ import pickle
 import select
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -59,9 +62,8 @@ from hfmcd.record.transport import (
 )
 from hfmcd.types import TickInput
 
-# Delay before each restart of a dead writer, from its death (s); one restart per entry.
-# Starting a writer costs the loop one fork/exec and the configuration frame (measured:
-# docs/record.md); a writer that keeps dying is given up on rather than restarted forever.
+# Delay before each restart of a dead writer, from its death (s); one restart per entry:
+# a writer that keeps dying is given up on rather than restarted forever.
 RESTART_DELAYS_S = (1.0, 2.0, 4.0, 8.0, 16.0)
 
 _tick_to_tuple = TICK_INPUT_CODEC.to_tuple
@@ -231,6 +233,8 @@ class Recorder:
         self._dead: list[_Writer] = []
         self._restarts = 0
         self._restart_at: float | None = None
+        self._spawner: threading.Thread | None = None
+        self._spawned: list[_Writer | RecordError] = []
         self._dropped_at_start = 0
 
     # ---------------------------------------------------------------- lifecycle
@@ -282,6 +286,10 @@ class Recorder:
             except OSError:
                 pass
             self._pending = None
+        if self._spawner is not None:          # a restart under way: wait for it, then end it
+            self._spawner.join(timeout=10.0)
+            if self._spawned and isinstance(self._spawned[-1], _Writer):
+                self._dead.append(self._spawned.pop())
         _end(self._w, timeout_s)
         for w in self._dead:
             _end(w, 0.0)
@@ -301,8 +309,10 @@ class Recorder:
         """Process id of the current writer."""
         return self._proc.pid
 
-    def _restart(self) -> None:
-        """Start a new writer in place of the dead one (loop thread, from a write)."""
+    def _begin_restart(self) -> None:
+        """Set the dead writer's counts aside and start a new one in a helper thread: the
+        fork/exec waits for the child to exec (1-13 ms measured on a loaded machine), which
+        the loop's thread must not (the wait releases the GIL)."""
         self._restart_at = None
         self._restarts += 1
         old = self._w
@@ -313,21 +323,36 @@ class Recorder:
         # what the dead writer never read from the pipe (its last status is at most 0.1 s old)
         unread = self._offered - (self._dropped - self._dropped_at_start) - int(child.get("received", 0))
         self._base["dropped_in_writer"] += max(0, unread)
-        self._child = {}
-        self._dead.append(old)
-        old.close_fd()
-        try:
-            w = _spawn(self._config, self._meta)
-        except RecordError as exc:
-            self._loss(f"{exc}; restart {self._restarts} of {len(RESTART_DELAYS_S)} failed")
-            return
-        self._w, self._proc, self._fd, self._status, self._capacity = w, w.proc, w.fd, w.status, w.capacity
-        self._pending = None
         self._offered = 0
         self._dropped_at_start = self._dropped
+        self._child = {}
+        self._pending = None
+        self._dead.append(old)
+        old.close_fd()
+        config, meta, result = self._config, dict(self._meta), self._spawned
+
+        def spawn() -> None:
+            try:
+                result.append(_spawn(config, meta))
+            except RecordError as exc:
+                result.append(exc)
+
+        self._spawner = threading.Thread(target=spawn, name="record-writer-start", daemon=True)
+        self._spawner.start()
+
+    def _finish_restart(self) -> None:
+        """Swap in the writer the helper thread started (loop thread, from a write)."""
+        assert self._spawner is not None
+        self._spawner.join()
+        self._spawner = None
+        got = self._spawned.pop() if self._spawned else RecordError("the record writer start gave no result")
+        if isinstance(got, RecordError):
+            self._loss(f"{got}; restart {self._restarts} of {len(RESTART_DELAYS_S)} failed")
+            return
+        self._w, self._proc, self._fd, self._status, self._capacity = got, got.proc, got.fd, got.status, got.capacity
         self._down = False
         self._fault = None
-        _say(f"started a new record writer (pid {w.proc.pid}, restart {self._restarts} of {len(RESTART_DELAYS_S)})")
+        _say(f"started a new record writer (pid {got.proc.pid}, restart {self._restarts} of {len(RESTART_DELAYS_S)})")
 
     # ---------------------------------------------------------------- hot path
 
@@ -379,8 +404,12 @@ class Recorder:
         return self._send(frame)
 
     def _send_records(self, records: tuple[tuple[str, int, Any], ...]) -> bool:
-        if self._down and self._restart_at is not None and time.monotonic() >= self._restart_at:
-            self._restart()
+        if self._down:
+            if self._spawner is not None:
+                if not self._spawner.is_alive():
+                    self._finish_restart()
+            elif self._restart_at is not None and time.monotonic() >= self._restart_at:
+                self._begin_restart()
         offered = self._offered
         self._offered = offered + len(records)
         if self._down:
