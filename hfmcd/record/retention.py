@@ -12,7 +12,8 @@ Never deleted: the file being written, and a file found on disk that changed in 
 is the file's modification time, then its name. The check of the budget is arithmetic on
 the inventory, cheap enough for every batch; the directory is listed again when a file is
 opened and every :data:`RESCAN_INTERVAL_S`, so files added or removed by someone else are
-seen. A deletion that fails is counted and reported, never a fault of the recording.
+seen; the age limit is applied then too. A deletion that fails is counted and reported,
+never a fault of the recording.
 """
 
 from __future__ import annotations
@@ -98,16 +99,18 @@ class Retention:
         self._files[path] = _Entry(size, self._wall(), True)
         self._total += size
 
-    def enforce(self, current: str | None, current_bytes: int, now: float) -> None:
-        """Delete what is over the budget or too old; `current` is never deleted."""
+    def enforce(self, current: str | None, current_bytes: int, now: float, *, rescan: bool = False) -> None:
+        """Delete what is over the budget or too old; `current` is never deleted. The age
+        limit is checked when the directory is listed (`rescan`, or every RESCAN_INTERVAL_S
+        of `now`): a minute late at most, and no walk over every file for every batch."""
         if not self.enabled:
             return
-        if now >= self._next_scan:
+        if rescan or now >= self._next_scan:
             self.scan(current, now)
-        if self.max_age_s is not None:
-            limit = self._wall() - self.max_age_s
-            for path in [p for p, f in self._files.items() if f.mtime < limit and p != current]:
-                self._delete(path, "older than the record age limit")
+            if self.max_age_s is not None:
+                limit = self._wall() - self.max_age_s
+                for path in [p for p, f in self._files.items() if f.mtime < limit]:
+                    self._delete(path, "older than the record age limit")
         if self.max_total_bytes is not None and self._total + current_bytes > self.max_total_bytes:
             for path in self._oldest_first(current):
                 if self._total + current_bytes <= self.max_total_bytes:

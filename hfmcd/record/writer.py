@@ -309,9 +309,7 @@ class RecordWriter:
         if self.fault is not None:
             _say(f"recovered, writing {path}")
         self.fault = None
-        if self.retention.enabled:
-            self.retention.scan(path, now)
-            self._keep_budget(now)
+        self.retention.enforce(path, self.file.tell(), now, rescan=True)
 
     def _finish_file(self) -> None:
         f = self.file
@@ -336,20 +334,23 @@ class RecordWriter:
 
     def _give_up(self, f: McapFile) -> None:
         """Close a failed file: kept with its complete chunks, or removed if it has none."""
-        self.bytes_closed += _size_or_zero(f)
+        size = _size_or_zero(f)
         f.abandon()
         if f.path is None:
+            self.bytes_closed += size
             return
         if f.holds_chunks():
             try:
-                self.retention.add_finished(f.path, os.stat(f.path).st_size)
+                size = os.stat(f.path).st_size     # what reached the disk, not what was handed over
             except OSError:
                 pass
+            self.bytes_closed += size
+            self.retention.add_finished(f.path, size)
             return
         try:
             os.unlink(f.path)
         except OSError:
-            pass
+            self.bytes_closed += size
         else:
             self.paths.remove(f.path)
             self.files -= 1
