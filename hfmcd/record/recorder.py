@@ -32,34 +32,23 @@ may be called from any thread.
 from __future__ import annotations
 
 import collections
-import fcntl
 import os
 import pickle
 import select
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-import hfmcd
 from hfmcd.errors import RecordError
 from hfmcd.record.channels import TOPICS
 from hfmcd.record.codec import TICK_INPUT_CODEC
 from hfmcd.record.config import RecorderConfig
 from hfmcd.record.metadata import check_metadata
-from hfmcd.record.transport import (
-    FRAME_HEADER,
-    KIND_CONFIG,
-    KIND_METADATA,
-    KIND_RECORDS,
-    StatusBlock,
-    encode_frame,
-    write_all_blocking,
-)
+from hfmcd.record.process import WriterProcess, end_writer, spawn_writer
+from hfmcd.record.transport import FRAME_HEADER, KIND_METADATA, KIND_RECORDS, encode_frame, write_all_blocking
 from hfmcd.types import TickInput
 
 # Delay before each restart of a dead writer, from its death (s); one restart per entry:
@@ -104,99 +93,6 @@ class RecorderStats:
     retention_error: str | None = None
 
 
-def _set_pipe_size(fd: int, wanted: int) -> int:
-    """Grow the pipe to `wanted` bytes, or as far as allowed; returns the size it has."""
-    try:
-        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, wanted)
-    except OSError:
-        try:
-            limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
-            fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, min(wanted, limit))
-        except (OSError, ValueError):
-            pass
-    return fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ)
-
-
-def _deprioritise(pid: int) -> None:
-    """Make the writer SCHED_IDLE at once: it inherits the caller's policy (say the loop's
-    SCHED_FIFO), and its start-up (imports, some 100 ms) must not run at that priority.
-    The writer sets it again itself; a refusal here is harmless."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
-        pass
-
-
-@dataclass
-class _Writer:
-    """One writer process and its two channels (the pipe's write end, the status block)."""
-
-    proc: subprocess.Popen[bytes]
-    fd: int
-    status: StatusBlock
-    capacity: int
-    fd_open: bool = True
-
-    def close_fd(self) -> None:
-        """Close the pipe's write end once (its number may be reused afterwards)."""
-        if self.fd_open:
-            self.fd_open = False
-            try:
-                os.close(self.fd)
-            except OSError:
-                pass
-
-
-def _spawn(config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> _Writer:
-    """Start a writer process and hand it its configuration (the pipe is empty, so the
-    frame goes in at once). Raises RecordError if the process cannot be started."""
-    status = StatusBlock.create()
-    read_fd, write_fd = os.pipe()
-    capacity = _set_pipe_size(write_fd, config.queue_capacity_bytes)
-    env = dict(os.environ)
-    package_root = str(Path(hfmcd.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-    try:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "hfmcd.record.writer", "--status-fd", str(status.fd)],
-            stdin=read_fd,
-            stdout=subprocess.DEVNULL,
-            pass_fds=(status.fd,),
-            start_new_session=True,
-            env=env,
-        )
-    except OSError as exc:
-        os.close(write_fd)
-        status.close()
-        raise RecordError(f"cannot start the record writer ({sys.executable}): {exc}") from exc
-    finally:
-        os.close(read_fd)
-    _deprioritise(proc.pid)
-    w = _Writer(proc, write_fd, status, capacity)
-    try:
-        write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": dict(meta)}))
-    except OSError as exc:
-        _end(w, timeout_s=1.0)
-        raise RecordError(f"record writer did not take its configuration: {exc}") from exc
-    os.set_blocking(write_fd, False)
-    return w
-
-
-def _end(w: _Writer, timeout_s: float) -> None:
-    """Close the pipe (the writer then finishes its file) and join the process: terminated
-    after `timeout_s`, killed 3 s later. The status block stays readable."""
-    w.close_fd()
-    try:
-        w.proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        w.proc.terminate()
-        try:
-            w.proc.wait(timeout=3.0)
-        except subprocess.TimeoutExpired:
-            w.proc.kill()
-            w.proc.wait()
-
-
 # Counters of a writer's status that go on across a restart (summed over the writers).
 _SUMMED = ("written", "dropped_in_writer", "rejected", "bytes", "files", "fault_count",
            "deleted_files", "deleted_bytes")
@@ -205,7 +101,7 @@ _SUMMED = ("written", "dropped_in_writer", "rejected", "bytes", "files", "fault_
 class Recorder:
     """Records to MCAP from the loop without ever blocking it. Create with :meth:`start`."""
 
-    def __init__(self, writer: _Writer, config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> None:
+    def __init__(self, writer: WriterProcess, config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> None:
         self._w = writer
         self._proc = writer.proc
         self._fd = writer.fd
@@ -230,11 +126,11 @@ class Recorder:
         self._child: dict[str, Any] = {}
         self._base: collections.Counter[str] = collections.Counter()     # of the dead writers
         self._base_by_channel: collections.Counter[str] = collections.Counter()
-        self._dead: list[_Writer] = []
+        self._dead: list[WriterProcess] = []
         self._restarts = 0
         self._restart_at: float | None = None
         self._spawner: threading.Thread | None = None
-        self._spawned: list[_Writer | RecordError] = []
+        self._spawned: list[WriterProcess | RecordError] = []
         self._dropped_at_start = 0
 
     # ---------------------------------------------------------------- lifecycle
@@ -254,7 +150,7 @@ class Recorder:
         cannot be started at all.
         """
         meta = check_metadata(metadata or {})
-        self = cls(_spawn(config, meta), config, meta)
+        self = cls(spawn_writer(config, meta), config, meta)
         proc, status = self._proc, self._status
         deadline = time.monotonic() + start_timeout_s
         while True:
@@ -288,11 +184,11 @@ class Recorder:
             self._pending = None
         if self._spawner is not None:          # a restart under way: wait for it, then end it
             self._spawner.join(timeout=10.0)
-            if self._spawned and isinstance(self._spawned[-1], _Writer):
+            if self._spawned and isinstance(self._spawned[-1], WriterProcess):
                 self._dead.append(self._spawned.pop())
-        _end(self._w, timeout_s)
+        end_writer(self._w, timeout_s)
         for w in self._dead:
-            _end(w, 0.0)
+            end_writer(w, 0.0)
         self._final = self.stats()
         for w in (*self._dead, self._w):
             w.status.close()
@@ -333,7 +229,7 @@ class Recorder:
 
         def spawn() -> None:
             try:
-                result.append(_spawn(config, meta))
+                result.append(spawn_writer(config, meta))
             except RecordError as exc:
                 result.append(exc)
 

@@ -108,14 +108,14 @@ def test_a_restart_never_makes_a_write_wait_for_the_new_process(tmp_path: Path, 
     """The fork/exec runs in a helper thread (it waits for the child's exec): made to take
     SLOW_S here, it must not show in any write's time."""
     slow_s = 0.5
-    real_spawn = recorder_module._spawn
+    real_spawn = recorder_module.spawn_writer
 
     def slow_spawn(*args, **kwargs):
         time.sleep(slow_s)
         return real_spawn(*args, **kwargs)
 
     monkeypatch.setattr(recorder_module, "RESTART_DELAYS_S", (0.0,))
-    monkeypatch.setattr(recorder_module, "_spawn", slow_spawn)
+    monkeypatch.setattr(recorder_module, "spawn_writer", slow_spawn)
     rec = Recorder.start(RecorderConfig(tmp_path))
     try:
         pid = rec.pid
