@@ -87,6 +87,8 @@ class _Problems:
         self.count = 0
 
     def add(self, make: Callable[[], ConfigError]) -> None:
+        """Count one problem; `make` builds its error, called here and now or never (so a
+        lambda over the caller's loop variables is safe)."""
         self.count += 1
         if len(self.kept) < MAX_PROBLEMS:
             self.kept.append(make())
