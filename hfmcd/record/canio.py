@@ -152,7 +152,11 @@ class McapCanReader(BinaryIOMessageReader):
 
     def __init__(self, file: str | os.PathLike[str] | IO[bytes], **kwargs: Any) -> None:
         super().__init__(file, mode="rb")
-        self._reader = RecordReader(self.file)
+        try:
+            self._reader = RecordReader(self.file)
+        except BaseException:
+            self.stop()        # closes the file python-can opened for a path: a refusal leaks nothing
+            raise
 
     def __iter__(self) -> Iterator[can.Message]:
         for rec in self._reader.messages((CAN_RX, CAN_TX)):

@@ -59,3 +59,17 @@ def test_a_warning_from_cantools_about_the_dbc_is_still_an_error(monkeypatch) ->
                         _load_string_that_also_warns(UserWarning, "signal overlaps another"))
     with pytest.raises(ProtocolError, match=r"^hfmc.dbc: cantools warns: signal overlaps another$"):
         parse_dbc(packaged_dbc_text(), "hfmc.dbc")
+
+
+def test_the_python_can_reader_closes_a_refused_file(tmp_path: Path) -> None:
+    from hfmcd.record.canio import McapCanReader
+
+    f = tmp_path / "bad.mcap"
+    f.write_bytes(b"not mcap at all")
+    before = open_fds()
+    refusals = []
+    for _ in range(20):
+        with pytest.raises(RecordError) as info:
+            McapCanReader(f)
+        refusals.append(info.value)
+    assert open_fds() == before       # exact, as above
