@@ -34,6 +34,7 @@ import collections
 import errno
 import os
 import queue
+import re
 import signal
 import sys
 import threading
@@ -364,7 +365,8 @@ class RecordWriter:
         if self.file is not None:
             f, self.file = self.file, None
             self._give_up(f)
-        if message != self.fault:
+        if self.fault is None or _without_file_names(message) != _without_file_names(self.fault):
+            # once per kind of fault: each retry on a full disk names a new file
             _say(f"fault: {message}")
         self.fault = message
         self.last_fault = message
@@ -402,6 +404,10 @@ class RecordWriter:
             "fault_count": self.fault_count,
             **self.retention.status(),
         }
+
+
+def _without_file_names(message: str) -> str:
+    return re.sub(r"\S+\.mcap\b", "FILE", message)
 
 
 def _say(message: str) -> None:

@@ -70,7 +70,7 @@ def _writer(directory: Path, clock: FakeClock) -> RecordWriter:
     return RecordWriter(config, {"dbc": {"text": "x" * 20 * KIB}}, clock=clock, fsync=False)
 
 
-def test_a_full_disk_leaves_no_empty_file_and_recording_resumes(tmp_path: Path) -> None:
+def test_a_full_disk_leaves_no_empty_file_and_recording_resumes(tmp_path: Path, capfd) -> None:
     with tmpfs(tmp_path / "full") as full:
         filler = fill(full)
         clock = FakeClock()
@@ -84,6 +84,8 @@ def test_a_full_disk_leaves_no_empty_file_and_recording_resumes(tmp_path: Path) 
             w.poll()
         assert records_on(full) == {}
         assert w.fault_count == 8 and sum(w.dropped_by_channel.values()) == i
+        said = [line for line in capfd.readouterr().err.splitlines() if "fault:" in line]
+        assert len(said) == 1 and "ENOSPC" in said[0]    # counted, but said once, not every retry
         filler.unlink()
         clock.t += 5.0
         w.handle_records(i, _batch(i, 100))
