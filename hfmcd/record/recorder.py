@@ -15,7 +15,13 @@ go in part, and its rest is sent before anything else, so the stream never loses
 Status flows back through shared memory (:class:`~hfmcd.record.transport.StatusBlock`).
 
 Nothing in ``write*`` raises: a message that cannot be pickled, an unknown channel, a dead
-writer are counted and reported in :meth:`Recorder.stats`.
+writer are counted and reported in :meth:`Recorder.stats`. A writer process that dies is
+started again, :data:`RESTART_DELAYS_S` after its death (longer each time), at most
+``len(RESTART_DELAYS_S)`` times in a recorder's life: the first write after the delay
+starts it in a helper thread (the fork/exec waits for the child), a later write swaps it
+in. The records meanwhile are dropped and counted, and ``stats().restarts`` says how often
+it happened. The new writer begins a new file; the counts of ``stats()`` go on from the
+dead one's.
 
 One thread writes: ``write``, ``write_batch`` and ``update_metadata`` are called from the
 loop's thread only (a lock would let another thread, waiting for the GIL, hold up the
@@ -26,34 +32,28 @@ may be called from any thread.
 from __future__ import annotations
 
 import collections
-import fcntl
 import os
 import pickle
 import select
-import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-import hfmcd
 from hfmcd.errors import RecordError
 from hfmcd.record.channels import TOPICS
 from hfmcd.record.codec import TICK_INPUT_CODEC
 from hfmcd.record.config import RecorderConfig
 from hfmcd.record.metadata import check_metadata
-from hfmcd.record.transport import (
-    FRAME_HEADER,
-    KIND_CONFIG,
-    KIND_METADATA,
-    KIND_RECORDS,
-    StatusBlock,
-    encode_frame,
-    write_all_blocking,
-)
+from hfmcd.record.process import WriterProcess, end_writer, spawn_writer
+from hfmcd.record.transport import FRAME_HEADER, KIND_METADATA, KIND_RECORDS, encode_frame, write_all_blocking
 from hfmcd.types import TickInput
+
+# Delay before each restart of a dead writer, from its death (s); one restart per entry:
+# a writer that keeps dying is given up on rather than restarted forever.
+RESTART_DELAYS_S = (1.0, 2.0, 4.0, 8.0, 16.0)
 
 _tick_to_tuple = TICK_INPUT_CODEC.to_tuple
 _pack_header = FRAME_HEADER.pack
@@ -68,7 +68,10 @@ class RecorderStats:
     by channel in dropped_by_channel. rejected: messages refused as malformed (unknown
     channel, unpicklable, no JSON form), last_error says why. bytes/files/current_path: the
     files written. fault: the current fault (None when writing), last_fault and
-    fault_count its history. running: the writer process is alive.
+    fault_count its history. running: the writer process is alive. restarts: how often a
+    dead writer process was started again (at most len(RESTART_DELAYS_S)). deleted_files,
+    deleted_bytes: old records deleted to keep the budget; retention_error: the last
+    deletion that failed.
     """
 
     written: int = 0
@@ -84,53 +87,51 @@ class RecorderStats:
     fault_count: int = 0
     queue_capacity_bytes: int = 0
     running: bool = False
+    restarts: int = 0
+    deleted_files: int = 0
+    deleted_bytes: int = 0
+    retention_error: str | None = None
 
 
-def _set_pipe_size(fd: int, wanted: int) -> int:
-    """Grow the pipe to `wanted` bytes, or as far as allowed; returns the size it has."""
-    try:
-        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, wanted)
-    except OSError:
-        try:
-            limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
-            fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, min(wanted, limit))
-        except (OSError, ValueError):
-            pass
-    return fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ)
-
-
-def _deprioritise(pid: int) -> None:
-    """Make the writer SCHED_IDLE at once: it inherits the caller's policy (say the loop's
-    SCHED_FIFO), and its start-up (imports, some 100 ms) must not run at that priority.
-    The writer sets it again itself; a refusal here is harmless."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
-        pass
+# Counters of a writer's status that go on across a restart (summed over the writers).
+_SUMMED = ("written", "dropped_in_writer", "rejected", "bytes", "files", "fault_count",
+           "deleted_files", "deleted_bytes")
 
 
 class Recorder:
     """Records to MCAP from the loop without ever blocking it. Create with :meth:`start`."""
 
-    def __init__(self, proc: subprocess.Popen[bytes], fd: int, status: StatusBlock, capacity: int,
-                 wait_when_full_s: float = 0.0) -> None:
-        self._proc = proc
-        self._wait_s = float(wait_when_full_s)
+    def __init__(self, writer: WriterProcess, config: RecorderConfig, meta: Mapping[str, Mapping[str, str]]) -> None:
+        self._w = writer
+        self._proc = writer.proc
+        self._fd = writer.fd
+        self._status = writer.status
+        self._capacity = writer.capacity
+        self._config = config
+        self._meta = {k: dict(v) for k, v in meta.items()}   # what a restarted writer is given
+        self._wait_s = float(config.wait_when_full_s)
         self._stalled = False        # a wait ran out: no more waiting until the writer catches up
-        self._fd = fd
-        self._status = status
-        self._capacity = capacity
         self._pending: memoryview | None = None
-        self._offered = 0
+        self._offered = 0            # records offered to the current writer
         self._dropped = 0
         self._dropped_by_channel: collections.Counter[str] = collections.Counter()
         self._rejected = 0
         self._last_error: str | None = None
         self._fault: str | None = None
+        self._last_loss: str | None = None
+        self._losses = 0
         self._down = False
         self._closed = False
         self._final: RecorderStats | None = None
         self._child: dict[str, Any] = {}
+        self._base: collections.Counter[str] = collections.Counter()     # of the dead writers
+        self._base_by_channel: collections.Counter[str] = collections.Counter()
+        self._dead: list[WriterProcess] = []
+        self._restarts = 0
+        self._restart_at: float | None = None
+        self._spawner: threading.Thread | None = None
+        self._spawned: list[WriterProcess | RecordError] = []
+        self._dropped_at_start = 0
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -149,35 +150,8 @@ class Recorder:
         cannot be started at all.
         """
         meta = check_metadata(metadata or {})
-        status = StatusBlock.create()
-        read_fd, write_fd = os.pipe()
-        capacity = _set_pipe_size(write_fd, config.queue_capacity_bytes)
-        env = dict(os.environ)
-        package_root = str(Path(hfmcd.__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-        try:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "hfmcd.record.writer", "--status-fd", str(status.fd)],
-                stdin=read_fd,
-                stdout=subprocess.DEVNULL,
-                pass_fds=(status.fd,),
-                start_new_session=True,
-                env=env,
-            )
-        except OSError as exc:
-            os.close(write_fd)
-            status.close()
-            raise RecordError(f"cannot start the record writer ({sys.executable}): {exc}") from exc
-        finally:
-            os.close(read_fd)
-        _deprioritise(proc.pid)
-        self = cls(proc, write_fd, status, capacity, config.wait_when_full_s)
-        try:
-            write_all_blocking(write_fd, encode_frame(KIND_CONFIG, 0, {"config": config.to_dict(), "metadata": meta}))
-        except OSError as exc:
-            self.close(timeout_s=1.0)
-            raise RecordError(f"record writer did not take its configuration: {exc}") from exc
-        os.set_blocking(write_fd, False)
+        self = cls(spawn_writer(config, meta), config, meta)
+        proc, status = self._proc, self._status
         deadline = time.monotonic() + start_timeout_s
         while True:
             child = status.read() or {}
@@ -208,18 +182,16 @@ class Recorder:
             except OSError:
                 pass
             self._pending = None
-        os.close(self._fd)
-        try:
-            self._proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+        if self._spawner is not None:          # a restart under way: wait for it, then end it
+            self._spawner.join(timeout=10.0)
+            if self._spawned and isinstance(self._spawned[-1], WriterProcess):
+                self._dead.append(self._spawned.pop())
+        end_writer(self._w, timeout_s)
+        for w in self._dead:
+            end_writer(w, 0.0)
         self._final = self.stats()
-        self._status.close()
+        for w in (*self._dead, self._w):
+            w.status.close()
         return self._final
 
     def __enter__(self) -> Recorder:
@@ -230,8 +202,53 @@ class Recorder:
 
     @property
     def pid(self) -> int:
-        """Process id of the writer."""
+        """Process id of the current writer."""
         return self._proc.pid
+
+    def _begin_restart(self) -> None:
+        """Set the dead writer's counts aside and start a new one in a helper thread: the
+        fork/exec waits for the child to exec (1-13 ms measured on a loaded machine), which
+        the loop's thread must not (the wait releases the GIL)."""
+        self._restart_at = None
+        self._restarts += 1
+        old = self._w
+        child = old.status.read() or self._child
+        for key in _SUMMED:
+            self._base[key] += int(child.get(key, 0) or 0)
+        self._base_by_channel.update(child.get("dropped_by_channel", {}))
+        # what the dead writer never read from the pipe (its last status is at most 0.1 s old)
+        unread = self._offered - (self._dropped - self._dropped_at_start) - int(child.get("received", 0))
+        self._base["dropped_in_writer"] += max(0, unread)
+        self._offered = 0
+        self._dropped_at_start = self._dropped
+        self._child = {}
+        self._pending = None
+        self._dead.append(old)
+        old.close_fd()
+        config, meta, result = self._config, dict(self._meta), self._spawned
+
+        def spawn() -> None:
+            try:
+                result.append(spawn_writer(config, meta))
+            except RecordError as exc:
+                result.append(exc)
+
+        self._spawner = threading.Thread(target=spawn, name="record-writer-start", daemon=True)
+        self._spawner.start()
+
+    def _finish_restart(self) -> None:
+        """Swap in the writer the helper thread started (loop thread, from a write)."""
+        assert self._spawner is not None
+        self._spawner.join()
+        self._spawner = None
+        got = self._spawned.pop() if self._spawned else RecordError("the record writer start gave no result")
+        if isinstance(got, RecordError):
+            self._loss(f"{got}; restart {self._restarts} of {len(RESTART_DELAYS_S)} failed")
+            return
+        self._w, self._proc, self._fd, self._status, self._capacity = got, got.proc, got.fd, got.status, got.capacity
+        self._down = False
+        self._fault = None
+        _say(f"started a new record writer (pid {got.proc.pid}, restart {self._restarts} of {len(RESTART_DELAYS_S)})")
 
     # ---------------------------------------------------------------- hot path
 
@@ -278,10 +295,17 @@ class Recorder:
         except ValueError as exc:
             self._reject(str(exc), ())
             return False
+        self._meta[name] = entry[name]
         frame = encode_frame(KIND_METADATA, self._offered, (name, entry[name]))
         return self._send(frame)
 
     def _send_records(self, records: tuple[tuple[str, int, Any], ...]) -> bool:
+        if self._down:
+            if self._spawner is not None:
+                if not self._spawner.is_alive():
+                    self._finish_restart()
+            elif self._restart_at is not None and time.monotonic() >= self._restart_at:
+                self._begin_restart()
         offered = self._offered
         self._offered = offered + len(records)
         if self._down:
@@ -360,38 +384,66 @@ class Recorder:
         self._last_error = message[:500]
 
     def _lost(self, message: str) -> None:
+        """The writer process is gone: drop from now on, and plan its restart."""
+        if self._down:
+            return              # already known (stats() and a write may both notice)
         self._down = True
         code = self._proc.poll()
-        self._fault = message if code is None else f"{message} (exit status {code})"
+        self._loss(message if code is None else f"{message} (exit status {code})")
+
+    def _loss(self, message: str) -> None:
+        self._losses += 1
+        if self._restarts < len(RESTART_DELAYS_S):
+            delay = RESTART_DELAYS_S[self._restarts]
+            self._restart_at = time.monotonic() + delay
+            message += f"; restarting it in {delay:g} s ({self._restarts + 1} of {len(RESTART_DELAYS_S)})"
+        else:
+            message += f"; restarted {self._restarts} times already, not again"
+        self._fault = self._last_loss = message
+        _say(message)
 
     # ---------------------------------------------------------------- status
 
     def stats(self) -> RecorderStats:
-        """A snapshot of the counters, merged from this process and the writer's status."""
+        """A snapshot of the counters, merged from this process and the writers' status
+        (the current one's and the dead ones' before a restart)."""
         if self._final is not None:
             return self._final
-        child = self._status.read()
-        if child is not None:
+        status = self._status
+        child = status.read()
+        if child is not None and status is self._status:   # not the dead writer's, read across a restart
             self._child = child
         child = self._child
         running = self._proc.poll() is None
         if not running and not self._closed and not self._down:
             self._lost(f"record writer process exited (status {self._proc.returncode})")
+
+        def total(key: str) -> int:
+            return self._base[key] + int(child.get(key, 0) or 0)
+
         by_channel = collections.Counter(self._dropped_by_channel)
+        by_channel.update(self._base_by_channel)
         by_channel.update(child.get("dropped_by_channel", {}))
-        last_error = self._last_error or child.get("last_error")
         return RecorderStats(
-            written=child.get("written", 0),
-            dropped=self._dropped + child.get("dropped_in_writer", 0),
+            written=total("written"),
+            dropped=self._dropped + total("dropped_in_writer"),
             dropped_by_channel=dict(by_channel),
-            rejected=self._rejected + child.get("rejected", 0),
-            last_error=last_error,
-            bytes=child.get("bytes", 0),
-            files=child.get("files", 0),
+            rejected=self._rejected + total("rejected"),
+            last_error=self._last_error or child.get("last_error"),
+            bytes=total("bytes"),
+            files=total("files"),
             current_path=child.get("current_path"),
             fault=self._fault or child.get("fault"),
-            last_fault=self._fault or child.get("last_fault"),
-            fault_count=child.get("fault_count", 0) + (1 if self._fault else 0),
+            last_fault=self._fault or child.get("last_fault") or self._last_loss,
+            fault_count=total("fault_count") + self._losses,
             queue_capacity_bytes=self._capacity,
             running=running,
+            restarts=self._restarts,
+            deleted_files=total("deleted_files"),
+            deleted_bytes=total("deleted_bytes"),
+            retention_error=child.get("retention_error"),
         )
+
+
+def _say(message: str) -> None:
+    print(f"hfmcd record: {message}", file=sys.stderr, flush=True)
