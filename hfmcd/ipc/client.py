@@ -8,7 +8,8 @@ Failures raise, each a subclass of HfmcdError and of the built-in that fits:
 DaemonNotRunning (ConnectionError: no socket, or nobody listening), PermissionDenied
 (PermissionError: the socket's mode, or the daemon's privilege check), DaemonTimeout
 (TimeoutError: no reply within ``timeout_s``) and RequestRefused (RuntimeError: any other
-error reply, with its ``code``).
+error reply, with its ``code``). A path no Unix socket can have (longer than 107 bytes)
+raises SocketPathError (a ConfigError) when the client is made.
 """
 
 from __future__ import annotations
@@ -22,11 +23,12 @@ from typing import Any
 
 from hfmcd.errors import HfmcdError
 from hfmcd.ipc.protocol import (
-    DEFAULT_SOCKET_PATH, SOCKET_ENV, ErrorCode, RequestRefused, decode_reply, encode_request,
+    DEFAULT_SOCKET_PATH, SOCKET_ENV, ErrorCode, RequestRefused, SocketPathError, check_socket_path, decode_reply,
+    encode_request,
 )
 
 __all__ = ["ControlClient", "DaemonNotRunning", "DaemonTimeout", "PermissionDenied",
-           "RequestRefused", "resolve_socket_path"]
+           "RequestRefused", "SocketPathError", "resolve_socket_path"]
 
 MAX_REPLY_BYTES = 16 * 1024 * 1024
 _CONNECT_RETRY_S = 0.005
@@ -55,7 +57,7 @@ class ControlClient:
     """One connection to the daemon; requests are sent one at a time, in order."""
 
     def __init__(self, path: str | os.PathLike[str] | None = None, timeout_s: float = 2.0) -> None:
-        self.path = resolve_socket_path(path)
+        self.path = check_socket_path(resolve_socket_path(path))
         self.timeout_s = timeout_s
         self._sock: socket.socket | None = None
         self._buf = bytearray()

@@ -19,15 +19,21 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
-from hfmcd.errors import HfmcdError
+from hfmcd.errors import ConfigError, HfmcdError
 
 DEFAULT_SOCKET_PATH = "/run/hfmcd/control.sock"
 SOCKET_ENV = "HFMCD_SOCKET"
 MAX_REQUEST_BYTES = 64 * 1024
+# sockaddr_un.sun_path is 108 bytes on Linux and holds the terminating NUL (unix(7))
+MAX_SOCKET_PATH_BYTES = 107
+# the longest integer literal that can be within float range (1.8e308 has 309 digits)
+_MAX_INT_DIGITS = 309
 
 
 class Privilege(IntEnum):
@@ -47,11 +53,13 @@ class ErrorCode:
     PERMISSION_DENIED = "permission_denied"
     REFUSED = "refused"                      # valid, but not now (moving, not STANDBY, ...)
     INVALID_PARAM = "invalid_param"          # unknown parameter, wrong type, out of range
-    BUSY = "busy"                            # too many clients; closes
+    BUSY = "busy"                            # no slot for this client; closes
     INTERNAL = "internal"                    # a bug in the daemon; the loop carries on
+    DUPLICATE_KEY = "duplicate_key"          # an object names a key twice (which one counts?)
+    NUMBER_TOO_LARGE = "number_too_large"    # a number beyond a 64-bit float's range
 
     ALL = frozenset({BAD_REQUEST, UNKNOWN_COMMAND, TOO_LARGE, PERMISSION_DENIED, REFUSED,
-                     INVALID_PARAM, BUSY, INTERNAL})
+                     INVALID_PARAM, BUSY, INTERNAL, DUPLICATE_KEY, NUMBER_TOO_LARGE})
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,20 +152,85 @@ class RequestRefused(HfmcdError, RuntimeError):
         super().__init__(f"{code}: {message}")
 
 
+class SocketPathError(ConfigError):
+    """A control socket path a Unix socket cannot have (too long, or with a NUL byte)."""
+
+
+def check_socket_path(path: str) -> str:
+    """``path`` if a Unix socket can be bound or connected there, else SocketPathError
+    naming its length and the limit (:data:`MAX_SOCKET_PATH_BYTES` bytes)."""
+    raw = os.fsencode(path)
+    if b"\0" in raw:
+        raise SocketPathError(f"control socket path {path!r} contains a NUL byte")
+    if len(raw) > MAX_SOCKET_PATH_BYTES:
+        raise SocketPathError(f"control socket path is {len(raw)} bytes long; a Unix socket path may be "
+                              f"at most {MAX_SOCKET_PATH_BYTES} (give a shorter --socket or ${SOCKET_ENV}): "
+                              f"{path}")
+    return path
+
+
+class _Refusal(Exception):
+    """Raised from inside the JSON decoder's hooks; not a ValueError, so that it is not
+    taken for a syntax error."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not JSON")
 
 
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise _Refusal(ErrorCode.DUPLICATE_KEY, f"key {key!r} appears more than once in an object "
+                                                        "(each key may be given once)")
+            seen.add(key)
+    return obj
+
+
+def _too_large(text: str) -> _Refusal:
+    shown = text if len(text) <= 40 else f"{text[:20]}…({len(text)} characters)"
+    return _Refusal(ErrorCode.NUMBER_TOO_LARGE, f"number {shown} is beyond the range of a 64-bit float "
+                                                f"(±{sys.float_info.max:.4g})")
+
+
+def _parse_int(text: str) -> int:
+    # the length first: int() of a long literal costs time quadratic in its length and
+    # refuses beyond sys.get_int_max_str_digits() with a message about Python, not JSON
+    if len(text.lstrip("-")) > _MAX_INT_DIGITS:
+        raise _too_large(text)
+    value = int(text)
+    if abs(value) > sys.float_info.max:
+        raise _too_large(text)
+    return value
+
+
+def _parse_float(text: str) -> float:
+    value = float(text)
+    if math.isinf(value):
+        raise _too_large(text)
+    return value
+
+
 # built once: json.loads/json.dumps with options build a new decoder/encoder every call
-_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant, object_pairs_hook=_no_duplicates,
+                            parse_int=_parse_int, parse_float=_parse_float)
 _ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), ensure_ascii=False)
 
 
 def parse_request(line: bytes) -> Request:
     """Parse and check one request line (without or with its newline).
 
-    Raises :class:`RequestRefused` with ``bad_request`` or ``unknown_command`` whose
-    message names what was wrong, and whose ``request_id`` is the id when it could be read.
+    Raises :class:`RequestRefused` with ``bad_request``, ``unknown_command``,
+    ``duplicate_key`` or ``number_too_large`` whose message names what was wrong, and whose
+    ``request_id`` is the id when it could be read.
     """
     try:
         text = line.decode("utf-8")  # json.loads(bytes) would also take UTF-16 and UTF-32
@@ -165,6 +238,8 @@ def parse_request(line: bytes) -> Request:
         raise RequestRefused(ErrorCode.BAD_REQUEST, f"request is not UTF-8: {exc.reason} at byte {exc.start}") from None
     try:
         obj = _DECODER.decode(text)
+    except _Refusal as exc:  # the id cannot be trusted: which of two "id" keys is it?
+        raise RequestRefused(exc.code, exc.message) from None
     except (ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
         raise RequestRefused(ErrorCode.BAD_REQUEST, f"request is not valid JSON: {exc}") from None
     if not isinstance(obj, dict):

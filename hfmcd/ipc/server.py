@@ -37,8 +37,8 @@ from typing import Any
 from hfmcd.errors import HfmcdError, ParameterError
 from hfmcd.ipc.peercred import AccessPolicy, Peer, identify_peer, resolve_group
 from hfmcd.ipc.protocol import (
-    MAX_REQUEST_BYTES, ErrorCode, Privilege, Request, RequestRefused, encode_line, encode_ok_reply,
-    error_reply, parse_request,
+    MAX_REQUEST_BYTES, ErrorCode, Privilege, Request, RequestRefused, check_socket_path, encode_line,
+    encode_ok_reply, error_reply, parse_request,
 )
 
 log = logging.getLogger("hfmcd.ipc")
@@ -159,7 +159,7 @@ class ControlServer:
                  client_timeout_s: float = 10.0, backlog: int | None = None) -> None:
         if max_clients < 1 or max_request_bytes < 64 or client_timeout_s <= 0:
             raise ValueError("max_clients >= 1, max_request_bytes >= 64 and client_timeout_s > 0")
-        self.path = os.fspath(path)
+        self.path = check_socket_path(os.fspath(path))  # SocketPathError: before anything is bound
         self._handler = handler
         self._socket_group = socket_group
         self._socket_mode = socket_mode

@@ -314,3 +314,22 @@ def test_one_connection_many_requests(served):
             c.request("param.get", name="nope")
         assert info.value.code == "invalid_param" and info.value.data["name"] == "nope"
         assert c.request("status")["state"] == "STANDBY"  # still usable after a refusal
+
+
+def test_a_socket_path_too_long_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+    """Client and daemon: exit 78 (EX_CONFIG: systemd does not restart a daemon whose
+    configuration cannot work) with a message naming the length and the limit."""
+    from hfmcd.cli.main import main
+    from hfmcd.ipc.protocol import SocketPathError
+
+    long_path = str(tmp_path / ("s" * 120))
+    assert main(["status", "--socket", long_path]) == 78
+    err = capsys.readouterr().err
+    assert err.startswith("hfmcd status: configuration error: control socket path is ")
+    assert "a Unix socket path may be at most 107" in err and "Traceback" not in err
+    with pytest.raises(SocketPathError):
+        ControlServer(long_path, lambda req, peer: None)
+    assert main(["run", "--sim", "level", "--duration", "0.1", "--no-record", "--socket", long_path]) == 78
+    err = capsys.readouterr().err
+    assert "hfmcd run: configuration error: control socket path is " in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing was bound

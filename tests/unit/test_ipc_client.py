@@ -138,3 +138,14 @@ def test_other_connect_errors_are_not_hidden(tmp_path, monkeypatch):
 def test_missing_socket_is_not_running(tmp_path):
     with pytest.raises(DaemonNotRunning, match="nothing is listening on .*none.sock"):
         ControlClient(str(tmp_path / "none.sock")).request("status")
+
+
+def test_a_socket_path_too_long_is_refused_before_connecting(tmp_path, monkeypatch):
+    from hfmcd.ipc.client import SocketPathError
+
+    path = str(tmp_path / ("x" * 120))
+    with pytest.raises(SocketPathError, match="at most 107"):
+        ControlClient(path)
+    monkeypatch.setenv("HFMCD_SOCKET", path)
+    with pytest.raises(SocketPathError, match=r"--socket or \$HFMCD_SOCKET"):
+        ControlClient()

@@ -126,3 +126,58 @@ def test_decode_reply_refuses_what_is_not_a_reply(line):
 def test_encoded_result_gives_the_same_reply_as_encoding_it(result):
     for rid in (1, "x", None, [1]):
         assert encode_ok_reply(rid, EncodedJSON.of(result)) == encode_line(ok_reply(rid, result))
+
+
+@pytest.mark.parametrize("line, key", [
+    (b'{"cmd": "status", "cmd": "stop"}', "cmd"),                      # last-wins would stop the daemon
+    (b'{"id": 1, "cmd": "mode", "args": {"mode": "off", "mode": "conventional"}}', "mode"),
+    (b'{"id": 1, "id": 2, "cmd": "status"}', "id"),
+    (b'{"cmd": "param.set", "args": {"name": "a.b", "value": 1}, "args": {"name": "c.d", "value": 2}}', "args"),
+])
+def test_a_key_given_twice_is_refused_with_its_own_code(line, key):
+    err = refused(line)
+    assert err.code == ErrorCode.DUPLICATE_KEY == "duplicate_key"
+    assert f"key {key!r} appears more than once" in err.message
+    assert err.request_id is None  # which of two ids would it be?
+
+
+@pytest.mark.parametrize("number", [
+    b"1" + b"0" * 400,      # an integer beyond float range (a float parameter would overflow)
+    b"-" + b"9" * 400,
+    b"9" * 5000,            # beyond Python's int-str limit (4300 digits)
+    b"1e400", b"-1e400",    # float literals that overflow to infinity
+    b"1" * 400 + b".5",
+])
+def test_a_number_beyond_float_range_is_refused_with_its_own_code(number):
+    for line in (b'{"cmd": "param.set", "args": {"name": "a.b", "value": ' + number + b'}}',
+                 b'{"id": ' + number + b', "cmd": "status"}'):
+        err = refused(line)
+        assert err.code == ErrorCode.NUMBER_TOO_LARGE == "number_too_large"
+        assert "beyond the range of a 64-bit float" in err.message and len(err.message) < 200
+
+
+def test_numbers_within_float_range_are_kept_exactly():
+    big = 10 ** 308  # 309 digits: still within float range (1.797e308)
+    req = parse_request(b'{"id": ' + str(big).encode() + b', "cmd": "param.set", '
+                        b'"args": {"name": "a.b", "value": -1.5e308}}')
+    assert req.id == big and req.args["value"] == -1.5e308
+    assert parse_request(b'{"cmd": "calibrate", "args": {"window_s": 1e-400}}').args == {"window_s": 0.0}
+
+
+def test_every_new_code_is_one_of_all():
+    assert {ErrorCode.DUPLICATE_KEY, ErrorCode.NUMBER_TOO_LARGE} <= ErrorCode.ALL
+
+
+@pytest.mark.parametrize("path, words", [
+    ("/run/" + "x" * 103, "is 108 bytes long; a Unix socket path may be at most 107"),
+    ("/tmp/ü" + "x" * 101, "is 108 bytes long"),   # bytes, not characters: ü is two
+    ("/tmp/a\0b", "contains a NUL byte"),
+])
+def test_a_socket_path_no_unix_socket_can_have_is_a_config_error(path, words):
+    from hfmcd.errors import ConfigError
+    from hfmcd.ipc.protocol import SocketPathError, check_socket_path
+
+    with pytest.raises(SocketPathError, match=words) as info:
+        check_socket_path(path)
+    assert isinstance(info.value, ConfigError)
+    assert check_socket_path("/run/" + "x" * 102) == "/run/" + "x" * 102   # 107 bytes: the most

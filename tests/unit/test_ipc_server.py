@@ -460,3 +460,21 @@ def test_pending_client_is_not_idle(make_server):
 def test_pending_reply_resolved_before_it_is_returned_is_a_programming_error():
     with pytest.raises(RuntimeError, match="after the handler has returned it"):
         PendingReply().resolve(1)
+
+
+@pytest.mark.parametrize("line, code", [
+    (b'{"id": 1, "cmd": "status", "cmd": "stop"}\n', "duplicate_key"),
+    (b'{"id": 2, "cmd": "param.set", "args": {"name": "feedforward.alpha", "value": 1' + b"0" * 400 + b'}}\n',
+     "number_too_large"),
+])
+def test_duplicate_keys_and_huge_numbers_never_reach_the_daemon(make_server, handler, line, code):
+    srv = make_server()
+    c = Conn(srv.path)
+    c.send(line)
+    c.request(3, "status")   # the connection stays usable
+    srv.poll(0)
+    first, second = c.replies()
+    assert first["ok"] is False and first["error"]["code"] == code and first["id"] is None
+    assert second == {"id": 3, "ok": True, "result": {"state": "STANDBY"}}
+    assert [cmd for cmd, _, _ in handler.calls] == ["status"]
+    assert srv.stats()["errors"][code] == 1 and srv.stats()["errors"]["internal"] == 0
