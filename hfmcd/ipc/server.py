@@ -5,8 +5,9 @@ handed over only every 5 ms, DESIGN.md section 7). Instead the loop calls :meth:
 once per tick (or every N ticks). One poll
 
 1. asks the selector which sockets are ready, with a zero timeout (one ``epoll_wait``);
-2. accepts at most :data:`ACCEPTS_PER_POLL` new clients (beyond ``max_clients`` each gets
-   a ``busy`` reply and is closed); the rest wait in the listen backlog;
+2. accepts at most :data:`ACCEPTS_PER_POLL` new clients, each into a slot it may take (see
+   below; without one it gets a ``busy`` reply and is closed); the rest wait in the
+   listen backlog;
 3. reads what each ready client has sent (one ``recv`` each, never blocking);
 4. handles at most ``budget_requests`` complete lines (or what fits in ``budget_ns``),
    round robin over clients: parse, check the peer's privilege against the command
@@ -14,11 +15,19 @@ once per tick (or every N ticks). One poll
    it makes lands exactly at a tick boundary — and queue the reply;
 5. writes what each socket accepts.
 
+Slots: at most ``max_clients`` connections; ``reserved_write_slots`` of them only a peer
+that may write (root, the service user) may take, and a peer that may only read holds at
+most ``max_clients_per_user`` at once (counted by uid). So no reader, nor all readers
+together, can keep the operator from ``hfmcd mode off`` or ``hfmcd stop``.
+
 Every misbehaviour costs at most the client its connection: a line over
-``max_request_bytes`` gets ``too_large`` and a close; a client that sends nothing for
-``client_timeout_s``, or leaves its replies unread that long, is dropped; its reply
-backlog is bounded by ``max_reply_backlog_bytes``; a handler exception becomes an
-``internal`` reply and is counted. The loop never waits on a client.
+``max_request_bytes`` gets ``too_large`` and a close; a client must complete each request
+(a line that parses) within ``client_timeout_s`` of connecting or of its previous
+request, and read each reply within ``client_timeout_s`` of its queueing. Both are
+deadlines, not idle timers: bytes trickled without completing a request, blank lines
+and malformed lines do not move them. Its reply backlog is bounded by
+``max_reply_backlog_bytes``; a handler exception becomes an ``internal`` reply and is
+counted. The loop never waits on a client.
 """
 
 from __future__ import annotations
@@ -57,16 +66,16 @@ class SocketInUse(HfmcdError, OSError):
 
 
 class _Client:
-    __slots__ = ("sock", "peer", "inbuf", "outbuf", "last_rx_ns", "last_tx_ns", "eof",
+    __slots__ = ("sock", "peer", "inbuf", "outbuf", "request_deadline_ns", "reply_deadline_ns", "eof",
                  "closing", "queued", "mask", "pending")
 
-    def __init__(self, sock: socket.socket, peer: Peer, now_ns: int) -> None:
+    def __init__(self, sock: socket.socket, peer: Peer, deadline_ns: int) -> None:
         self.sock = sock
         self.peer = peer
         self.inbuf = bytearray()
         self.outbuf = bytearray()
-        self.last_rx_ns = now_ns
-        self.last_tx_ns = now_ns
+        self.request_deadline_ns = deadline_ns  # the next request must be complete by then
+        self.reply_deadline_ns = deadline_ns    # what waits in outbuf must be read by then
         self.eof = False       # the client shut down its sending side
         self.closing = False   # close once outbuf is sent (after too_large)
         self.queued = False    # in the server's ready queue
@@ -150,15 +159,27 @@ class ControlServer:
     or ParameterError (``invalid_param``, naming the parameter, value and allowed range).
 
     ``peer_lookup(sock) -> Peer`` replaces the SO_PEERCRED check (tests inject it).
+    ``reserved_write_slots`` (default an eighth of ``max_clients``) are kept for peers that
+    may write; a peer that may only read holds at most ``max_clients_per_user`` (default
+    an eighth, at least 1) connections at once.
     """
 
     def __init__(self, path: str, handler: Handler, *, socket_group: str | int | None = "hfmcd",
                  socket_mode: int = 0o660, policy: AccessPolicy | None = None,
                  peer_lookup: PeerLookup | None = None, max_clients: int = 64,
+                 reserved_write_slots: int | None = None, max_clients_per_user: int | None = None,
                  max_request_bytes: int = MAX_REQUEST_BYTES, max_reply_backlog_bytes: int = 1 << 20,
                  client_timeout_s: float = 10.0, backlog: int | None = None) -> None:
         if max_clients < 1 or max_request_bytes < 64 or client_timeout_s <= 0:
             raise ValueError("max_clients >= 1, max_request_bytes >= 64 and client_timeout_s > 0")
+        # an eighth of the slots each: of 64, 8 kept for writers and 8 the most for one reader
+        if reserved_write_slots is None:
+            reserved_write_slots = max_clients // 8
+        if max_clients_per_user is None:
+            max_clients_per_user = max(1, max_clients // 8)
+        if not 0 <= reserved_write_slots < max_clients or max_clients_per_user < 1:
+            raise ValueError(f"reserved_write_slots in [0, max_clients) and max_clients_per_user >= 1 "
+                             f"(got {reserved_write_slots}, {max_clients_per_user} of {max_clients})")
         self.path = check_socket_path(os.fspath(path))  # SocketPathError: before anything is bound
         self._handler = handler
         self._socket_group = socket_group
@@ -166,6 +187,8 @@ class ControlServer:
         self._policy = policy
         self._peer_lookup = peer_lookup
         self.max_clients = max_clients
+        self.reserved_write_slots = reserved_write_slots
+        self.max_clients_per_user = max_clients_per_user
         self.max_request_bytes = max_request_bytes
         self.max_reply_backlog_bytes = max_reply_backlog_bytes
         self.client_timeout_ns = int(client_timeout_s * 1e9)
@@ -173,13 +196,14 @@ class ControlServer:
         self._listener: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
         self._clients: dict[int, _Client] = {}
+        self._readers_by_uid: dict[int, int] = {}  # connections of peers that may not write
         self._ready: deque[_Client] = deque()
         self._next_sweep_ns = 0
         self._now_ns = 0
         self._inode: tuple[int, int] | None = None
         self.counters: dict[str, int] = dict.fromkeys((
-            "accepted", "rejected_busy", "requests", "handler_errors", "dropped_idle",
-            "dropped_slow", "disconnected"), 0)
+            "accepted", "rejected_busy", "rejected_reserved", "rejected_per_user", "requests",
+            "handler_errors", "dropped_idle", "dropped_slow", "disconnected"), 0)
         self.errors: dict[str, int] = dict.fromkeys(sorted(ErrorCode.ALL), 0)
 
     # -- lifetime ----------------------------------------------------------------------
@@ -356,10 +380,7 @@ class ControlServer:
                 return
             sock.setblocking(False)
             if len(self._clients) >= self.max_clients:
-                self.counters["rejected_busy"] += 1
-                self.errors[ErrorCode.BUSY] += 1
-                _send_and_close(sock, error_reply(None, ErrorCode.BUSY,
-                                                  f"too many clients ({self.max_clients}); try again"))
+                self._busy(sock, None, f"too many clients ({self.max_clients}); try again")
                 continue
             try:
                 peer = (self._peer_lookup or self._identify)(sock)
@@ -367,11 +388,39 @@ class ControlServer:
                 log.debug("control socket: no peer credentials: %s", exc)
                 sock.close()
                 continue
-            c = _Client(sock, peer, now_ns)
+            if peer.privilege < Privilege.WRITE and self._no_slot_for_reader(sock, peer):
+                continue
+            c = _Client(sock, peer, now_ns + self.client_timeout_ns)
             self._clients[sock.fileno()] = c
+            if peer.privilege < Privilege.WRITE:
+                self._readers_by_uid[peer.uid] = self._readers_by_uid.get(peer.uid, 0) + 1
             self._sel.register(sock, selectors.EVENT_READ, c)
             self.counters["accepted"] += 1
             self._read(c, now_ns)  # a one-shot client has usually sent its request already
+
+    def _no_slot_for_reader(self, sock: socket.socket, peer: Peer) -> bool:
+        """Refuse (``busy``) a peer that may not write when the slots open to it are taken."""
+        open_to_readers = self.max_clients - self.reserved_write_slots
+        held = self._readers_by_uid.get(peer.uid, 0)
+        if sum(self._readers_by_uid.values()) >= open_to_readers:
+            self._busy(sock, "rejected_reserved",
+                       f"the {open_to_readers} connections open to users who may only read are taken "
+                       f"(the other {self.reserved_write_slots} are kept for root and the service user); "
+                       "try again")
+        elif held >= self.max_clients_per_user:
+            self._busy(sock, "rejected_per_user",
+                       f"{peer.describe()} already holds {held} connections, the most a user who may only "
+                       "read may hold; close one")
+        else:
+            return False
+        return True
+
+    def _busy(self, sock: socket.socket, counter: str | None, message: str) -> None:
+        self.counters["rejected_busy"] += 1
+        if counter:
+            self.counters[counter] += 1
+        self.errors[ErrorCode.BUSY] += 1
+        _send_and_close(sock, error_reply(None, ErrorCode.BUSY, message))
 
     def _identify(self, sock: socket.socket) -> Peer:
         assert self._policy is not None
@@ -390,7 +439,6 @@ class ControlServer:
         if not data:
             c.eof = True
         else:
-            c.last_rx_ns = now_ns
             c.inbuf += data
             if self._oversized(c):
                 self._too_large(c, now_ns)
@@ -426,6 +474,7 @@ class ControlServer:
         self.counters["requests"] += 1
         try:
             req = parse_request(line)
+            c.request_deadline_ns = now_ns + self.client_timeout_ns  # a request: the next one's time starts
             need = req.command.privilege
             if c.peer.privilege < need:
                 raise RequestRefused(ErrorCode.PERMISSION_DENIED, _denied(req.cmd, need, c.peer), request_id=req.id)
@@ -476,7 +525,7 @@ class ControlServer:
         if c is None or c.sock.fileno() < 0 or c.pending is not p:
             return  # the client went away meanwhile
         c.pending = None
-        c.last_rx_ns = self._now_ns  # the idle clock restarts with the answer
+        c.request_deadline_ns = self._now_ns + self.client_timeout_ns  # the next request's time starts now
         assert p._line is not None
         self._queue(c, p._line, self._now_ns)
         if c.sock.fileno() >= 0 and not c.queued and c.has_line():
@@ -484,8 +533,8 @@ class ControlServer:
             self._ready.append(c)
 
     def _queue(self, c: _Client, data: bytes, now_ns: int) -> None:
-        if not c.outbuf:
-            c.last_tx_ns = now_ns  # the stall clock starts when output starts waiting
+        if not c.outbuf:  # the reply's time starts when output starts waiting; reading part of it moves nothing
+            c.reply_deadline_ns = now_ns + self.client_timeout_ns
         c.outbuf += data
         self._flush(c, now_ns)
         if len(c.outbuf) > self.max_reply_backlog_bytes:
@@ -502,8 +551,6 @@ class ControlServer:
                 return
             if n:
                 del c.outbuf[:n]
-                if now_ns is not None:
-                    c.last_tx_ns = now_ns
         if now_ns is None:
             return
         self._finish_if_done(c)
@@ -528,12 +575,11 @@ class ControlServer:
             c.mask = mask
 
     def _sweep(self, now_ns: int) -> None:
-        limit = self.client_timeout_ns
         for c in list(self._clients.values()):
             if c.outbuf:
-                if now_ns - c.last_tx_ns > limit:
+                if now_ns > c.reply_deadline_ns:
                     self._drop(c, "dropped_slow")
-            elif now_ns - c.last_rx_ns > limit and not c.queued and c.pending is None:
+            elif now_ns > c.request_deadline_ns and not c.queued and c.pending is None:
                 self._drop(c, "dropped_idle")
 
     def _drop(self, c: _Client, counter: str | None) -> None:
@@ -542,7 +588,12 @@ class ControlServer:
         if counter:
             self.counters[counter] += 1
             log.debug("control socket: %s %s", counter, c.peer.describe())
-        self._clients.pop(c.sock.fileno(), None)
+        if self._clients.pop(c.sock.fileno(), None) is not None and c.peer.privilege < Privilege.WRITE:
+            left = self._readers_by_uid[c.peer.uid] - 1
+            if left:
+                self._readers_by_uid[c.peer.uid] = left
+            else:
+                del self._readers_by_uid[c.peer.uid]
         if c.mask and self._sel is not None:
             self._sel.unregister(c.sock)
             c.mask = 0

@@ -169,3 +169,54 @@ def test_a_socket_widened_by_hand_still_refuses_a_stranger(public_dir):
 def test_not_running_as_another_user(public_dir):
     got = as_nobody(None, cli_calls([["status", "--socket", os.path.join(public_dir, "none.sock")]]))
     assert got[0][0] == 3 and "hfmcd is not running" in got[0][2]
+
+
+def test_a_reader_holding_every_connection_it_can_leaves_root_its_slot(public_dir):
+    """By real SO_PEERCRED: nobody (a reader) opens 64 connections and holds what it gets;
+    root's `mode off` meanwhile is answered (before: nobody held all 64, root got busy)."""
+    import select
+    import socket
+    import threading
+
+    daemon = Daemon()
+    held_r, held_w = os.pipe()   # the child says it holds its connections
+    done_r, done_w = os.pipe()   # the parent says root has had its answer
+    root_got: list[object] = []
+
+    def hog():
+        socks = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(64)]
+        for s in socks:
+            s.connect(srv.path)
+        closed, deadline = set(), time.monotonic() + 5.0
+        while len(closed) < 56 and time.monotonic() < deadline:   # the busy replies, then EOF
+            ready, _, _ = select.select([s for s in socks if s not in closed], [], [], 0.5)
+            for s in ready:
+                if not s.recv(65536):
+                    closed.add(s)
+        os.write(held_w, b"h")
+        select.select([done_r], [], [], 20.0)
+        return {"held": 64 - len(closed)}
+
+    def root_operator():
+        if select.select([held_r], [], [], 30.0)[0]:
+            try:
+                root_got.append(ControlClient(srv.path, timeout_s=5.0).request("mode", mode="off"))
+            except Exception as exc:  # noqa: BLE001 - the assertion below shows it
+                root_got.append(repr(exc))
+        os.write(done_w, b"d")
+
+    try:
+        with ControlServer(os.path.join(public_dir, "control.sock"), daemon.handle,
+                           socket_group=NOBODY.pw_gid) as srv:
+            op = threading.Thread(target=root_operator)
+            op.start()
+            got = as_nobody(srv, hog)
+            op.join()
+            stats = srv.stats()
+    finally:
+        for fd in (held_r, held_w, done_r, done_w):
+            os.close(fd)
+    assert got == {"held": 8}
+    assert root_got == [{"state": "STANDBY", "you": 0}]
+    assert ("mode", 0, Privilege.WRITE) in daemon.calls
+    assert stats["rejected_per_user"] == 56

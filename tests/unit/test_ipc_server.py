@@ -478,3 +478,139 @@ def test_duplicate_keys_and_huge_numbers_never_reach_the_daemon(make_server, han
     assert second == {"id": 3, "ok": True, "result": {"state": "STANDBY"}}
     assert [cmd for cmd, _, _ in handler.calls] == ["status"]
     assert srv.stats()["errors"][code] == 1 and srv.stats()["errors"]["internal"] == 0
+
+
+# -- slots: no reader can crowd out the operator --------------------------------------------
+
+ROOT = Peer(1, 0, 0, Privilege.WRITE)
+
+
+def reader(uid: int) -> Peer:
+    return Peer(4000 + uid, uid, 1000, Privilege.READ)
+
+
+@pytest.fixture
+def queued_peers():
+    """peer_lookup that hands out the queued peers in connection order (accept order)."""
+    from collections import deque
+
+    peers: deque[Peer] = deque()
+    return peers, lambda sock: peers.popleft()
+
+
+def connect_as(srv, peers, peer) -> Conn:
+    peers.append(peer)
+    c = Conn(srv.path)
+    srv.poll(0)
+    return c
+
+
+def test_one_reader_holding_every_connection_cannot_lock_out_root(make_server, handler, queued_peers):
+    peers, lookup = queued_peers
+    srv = make_server(peer_lookup=lookup)   # 64 slots: a reader may hold 8
+    conns = [connect_as(srv, peers, reader(1000)) for _ in range(64)]
+    assert srv.client_count == 8
+    refused = [c.replies() for c in conns[8:]]
+    assert all(r[0]["error"]["code"] == "busy" and c.eof for r, c in zip(refused, conns[8:]))
+    assert "uid 1000" in refused[0][0]["error"]["message"]
+    assert "the most a user who may only read may hold" in refused[0][0]["error"]["message"]
+    assert srv.stats()["rejected_per_user"] == 56 == srv.stats()["rejected_busy"]
+    op = connect_as(srv, peers, ROOT)
+    op.request(1, "mode", mode="off")
+    srv.poll(0)
+    assert op.replies() == [{"id": 1, "ok": True, "result": {"state": "STANDBY"}}]
+    assert handler.calls[-1][0] == "mode"
+
+
+def test_readers_together_leave_the_reserved_slots_to_writers(make_server, queued_peers):
+    peers, lookup = queued_peers
+    srv = make_server(peer_lookup=lookup, max_clients=8, reserved_write_slots=2, max_clients_per_user=4)
+    readers = [connect_as(srv, peers, reader(uid))    # the 6 slots open to readers
+               for uid in (1000, 1000, 1000, 1001, 1001, 1001)]
+    late = connect_as(srv, peers, reader(1002))
+    [r] = late.replies()
+    assert r["error"]["code"] == "busy" and "kept for root and the service user" in r["error"]["message"]
+    writers = [connect_as(srv, peers, ROOT) for _ in range(2)]
+    assert srv.client_count == 8 and srv.stats()["rejected_reserved"] == 1
+    full = Conn(srv.path)   # writers are bounded by the total only (refused before its peer is looked up)
+    srv.poll(0)
+    [r] = full.replies()
+    assert r["error"]["code"] == "busy" and "too many clients (8)" in r["error"]["message"]
+    writers[0].close()
+    srv.poll(0)                                      # a writer's slot frees: still not a reader's
+    [r] = connect_as(srv, peers, reader(1002)).replies()
+    assert r["error"]["code"] == "busy"
+    assert srv.stats()["rejected_reserved"] == 2 and srv.stats()["rejected_busy"] == 3
+    assert srv.client_count == 7 and all(not c.replies() and not c.eof for c in readers)
+
+
+def test_a_reader_leaving_frees_its_slot_for_the_same_user(make_server, queued_peers):
+    peers, lookup = queued_peers
+    srv = make_server(peer_lookup=lookup, max_clients_per_user=2)
+    a, _b = connect_as(srv, peers, reader(1000)), connect_as(srv, peers, reader(1000))
+    assert connect_as(srv, peers, reader(1000)).replies()[0]["error"]["code"] == "busy"
+    a.close()
+    srv.poll(0)
+    c = connect_as(srv, peers, reader(1000))
+    c.request(1, "status")
+    srv.poll(0)
+    assert c.replies()[0]["ok"] and srv.client_count == 2
+
+
+def test_slot_limits_are_checked():
+    with pytest.raises(ValueError, match="reserved_write_slots"):
+        ControlServer("/tmp/x.sock", lambda r, p: None, max_clients=4, reserved_write_slots=4)
+    with pytest.raises(ValueError, match="max_clients_per_user"):
+        ControlServer("/tmp/x.sock", lambda r, p: None, max_clients_per_user=0)
+
+
+# -- deadlines: trickled bytes do not keep a slot -------------------------------------------
+
+@pytest.mark.parametrize("first, trickle", [
+    (b'{"cmd": "status"', b" "),    # a request that never ends
+    (b"", b"\n"),                    # blank lines: not requests
+    (b"", b"nonsense\n"),            # malformed lines: answered, but not requests
+])
+def test_a_client_trickling_without_completing_a_request_loses_its_slot(make_server, handler, first, trickle):
+    srv = make_server(client_timeout_s=10.0)
+    c = Conn(srv.path)
+    c.send(first)
+    srv.poll(0)
+    for t in (4, 8):                  # a byte (or a line) every 4 s: inside any idle timer
+        c.send(trickle)
+        srv.poll(t * S)
+        assert srv.client_count == 1
+    c.send(trickle)
+    srv.poll(12 * S)                  # 10 s after connecting, whatever came meanwhile
+    assert srv.client_count == 0 and srv.stats()["dropped_idle"] == 1
+    assert handler.calls == []
+
+
+def test_a_client_making_requests_keeps_its_slot(make_server, handler):
+    srv = make_server(client_timeout_s=10.0)
+    c = Conn(srv.path)
+    srv.poll(0)
+    for t in range(4, 40, 4):         # a request every 4 s, for 36 s
+        c.request(t, "status")
+        srv.poll(t * S)
+        assert c.replies()[0]["id"] == t
+    srv.poll(45 * S)                  # then 9 s of nothing: still within the deadline
+    assert srv.client_count == 1
+    srv.poll(46 * S + 200 * MS)       # 10 s after its last request
+    assert srv.client_count == 0 and len(handler.calls) == 9
+
+
+def test_a_client_reading_its_reply_a_little_at_a_time_loses_its_slot(make_server, handler):
+    """The reply's deadline runs from its queueing: a client that reads a large reply bit
+    by bit, each bit inside any stall timer, is dropped at that deadline."""
+    handler.result = {"blob": "x" * 800_000}   # more than the socket buffers hold
+    srv = make_server(client_timeout_s=10.0)
+    c = Conn(srv.path)
+    c.request(1, "status")
+    srv.poll(0)
+    kept = []
+    for t in (3, 6, 9, 12):          # 64 KiB every 3 s
+        c.sock.recv(64 * 1024)
+        srv.poll(t * S)
+        kept.append(srv.client_count)
+    assert kept == [1, 1, 1, 0] and srv.stats()["dropped_slow"] == 1
