@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import signal
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -37,6 +36,7 @@ from hfmcd.record import Recorder, RecorderConfig, standard_metadata
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
+from hfmcd.runtime.signals import SignalPolicy
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.truth import with_simulated_calibration
 from hfmcd.types import AssistMode, SafetyState
@@ -156,14 +156,6 @@ def writer_cpus(rt: RealtimeConfig) -> tuple[int, ...] | None:
         return None
     others = sorted(set(os.sched_getaffinity(0)) - set(rt.cpu_affinity))
     return tuple(others) or None
-
-
-class _StopFlag:
-    def __init__(self) -> None:
-        self.signal: int | None = None
-
-    def __call__(self, signum: int, _frame: object) -> None:
-        self.signal = signum
 
 
 class Session:
@@ -308,34 +300,34 @@ def run_daemon(opt: DaemonOptions) -> RunSummary:
     from hfmcd.runtime.service import ControlService
     from hfmcd.runtime.systemd import Notifier
 
-    notifier = Notifier.from_environment(unset=True)   # before Session: the record writer must not inherit it
-    session = Session(opt)
-    try:
-        opt = session.options
-        service = ControlService.attach(session, socket_path=opt.socket_path,
-                                        etc_params=opt.etc_params or opt.params,
-                                        state_dir=Path(opt.state_dir) if opt.state_dir else None,
-                                        notifier=notifier)
-    except BaseException:
-        session.close()
-        raise
-    stop = _StopFlag()
-    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
-    realtime = session.chair is None or opt.sim_realtime
-    rt = apply_realtime(opt.realtime) if realtime else None
-    wall0, cpu0 = time.monotonic(), time.process_time()
-    try:
-        session.run(lambda: stop.signal is not None or service.stop_requested)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        if rt is not None:
-            rt.release()
-        service.close()                  # answers what is pending, removes the socket, STOPPING=1
-        summary = session.close()
-        notifier.close()
-        summary.wall_s = time.monotonic() - wall0
-        summary.cpu_s = time.process_time() - cpu0
+    # the handlers go in first and come out last: a signal while the bus, the record or the
+    # socket is being opened or closed is noted, and the run (if it starts) stops at once
+    # under control, instead of the default action killing the process midway
+    with SignalPolicy() as signals:
+        notifier = Notifier.from_environment(unset=True)   # before Session: the record writer must not inherit it
+        session = Session(opt)
+        try:
+            opt = session.options
+            service = ControlService.attach(session, socket_path=opt.socket_path,
+                                            etc_params=opt.etc_params or opt.params,
+                                            state_dir=Path(opt.state_dir) if opt.state_dir else None,
+                                            notifier=notifier)
+        except BaseException:
+            session.close()
+            raise
+        realtime = session.chair is None or opt.sim_realtime
+        rt = apply_realtime(opt.realtime) if realtime else None
+        wall0, cpu0 = time.monotonic(), time.process_time()
+        try:
+            session.run(lambda: signals.should_stop() or service.stop_requested)
+        finally:
+            if rt is not None:
+                rt.release()
+            service.close()                  # answers what is pending, removes the socket, STOPPING=1
+            summary = session.close()
+            notifier.close()
+            summary.wall_s = time.monotonic() - wall0
+            summary.cpu_s = time.process_time() - cpu0
     return summary
 
 
