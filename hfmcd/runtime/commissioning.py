@@ -122,6 +122,7 @@ class CommissioningRun:
         self.status: SessionStatus | None = None
         self.applied: dict[str, Any] | None = None     # the parameter changes made from its result
         self.apply_error: str | None = None
+        self.applying = False                          # its result is being built and put in force
         self.finished = False                          # the service has handled its end
         self._cancel: str | None = None
         self._shadow = SafetyMonitor(core.safety.config) if kind == IDENTIFY else None
@@ -205,7 +206,10 @@ class CommissioningRun:
         result = None
         if st is not None and st.result is not None:
             result = _RESULT_JSON[self.kind](st.result)
-        return {"kind": self.kind, "state": state, "terminal": self.terminal, "phase": phase, "prompt": prompt,
+        # terminal for a client only once its result is in force (or refused): it reads
+        # ``applied`` next, and may ask for an assisting mode on the strength of it
+        return {"kind": self.kind, "state": state, "terminal": self.terminal and not self.applying,
+                "phase": phase, "prompt": prompt,
                 "progress": progress, "start_tick": self.start_tick, "end_tick": self.end_tick,
                 "refusal": refusal, "result": result, "applied": self.applied, "apply_error": self.apply_error}
 

@@ -47,20 +47,20 @@ this VM), which the loop cannot wait for. The worker only touches immutable Para
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from hfmcd.commissioning import BalanceSession, CalibrationSession, IdentificationSession
-from hfmcd.core import NOT_CALIBRATED_REASON, Core, CoreState, build_core
+from hfmcd.core import NOT_CALIBRATED_REASON, Core
 from hfmcd.errors import ConfigError, ParameterError
 from hfmcd.ipc.commands import apply_changes, param_diff, param_get, param_list, param_set
 from hfmcd.ipc.peercred import Peer
 from hfmcd.ipc.protocol import EncodedJSON, ErrorCode, Request, RequestRefused
 from hfmcd.ipc.server import ControlServer, PeerLookup, PendingReply
-from hfmcd.params.mapping import core_config, is_calibrated
-from hfmcd.params.schema import ParamSet, When
+from hfmcd.params.mapping import is_calibrated
+from hfmcd.params.schema import ParamSet
 from hfmcd.params.store import (
     PROFILES_DIR_NAME, SAVED_PARAMS_NAME, ConfigProblems, check_profile_name, list_profiles, load_profile, save_config,
     save_profile,
@@ -70,6 +70,7 @@ from hfmcd.runtime.commissioning import (
     BALANCE, CALIBRATE, IDENTIFY, CommissioningRun, balance_config, calibration_config, identification_config,
 )
 from hfmcd.runtime.loop import ControlLoop
+from hfmcd.runtime.rebuild import Built, Change, Outcome, ParamChanges, carry_into, default_build, fresh_state
 from hfmcd.runtime.systemd import Notifier, WatchdogPacer
 from hfmcd.safety.inputs import NEVER_SEEN
 from hfmcd.types import AssistMode, NodeId, SafetyState
@@ -101,7 +102,7 @@ class ControlService:
     def __init__(self, loop: ControlLoop, server_factory: Callable[[Any], ControlServer] | None, *,
                  params: ParamSet, etc_params: ParamSet, state_dir: Path | None,
                  params_path: Path | None, notifier: Notifier | None, recorder: Any,
-                 budget_requests: int) -> None:
+                 budget_requests: int, core_builder: Callable[[ParamSet], Core] = default_build) -> None:
         self.loop = loop
         self.params = params
         self.etc_params = etc_params
@@ -127,6 +128,7 @@ class ControlService:
         self._resets: list[tuple[int, PendingReply]] = []
         self._jobs: list[tuple[Future[Any], Callable[[Future[Any]], None]]] = []
         self._worker: ThreadPoolExecutor | None = None
+        self.changes = ParamChanges(lambda: self.params, self._swap, build=core_builder)
         self._handlers: dict[str, Callable[[Request, Peer], Any]] = {
             "status": self._status, "param.list": self._param_list,
             "param.get": lambda req, _p: param_get(self.params, req.args["name"]),
@@ -150,7 +152,8 @@ class ControlService:
     def attach(cls, session: Any, *, socket_path: str | None, etc_params: ParamSet, state_dir: Path | None,
                notifier: Notifier | None, params_path: Path | None = None,
                socket_group: str | int | None = "hfmcd", peer_lookup: PeerLookup | None = None,
-               budget_requests: int = 4, **server_options: Any) -> ControlService:
+               budget_requests: int = 4, core_builder: Callable[[ParamSet], Core] = default_build,
+               **server_options: Any) -> ControlService:
         """Open the control socket at ``socket_path`` (None: none, sd_notify only) and hook
         into ``session.loop``.
 
@@ -158,6 +161,7 @@ class ControlService:
         ``state_dir``: where ``param save`` writes params.yaml (or ``params_path``) and the
         rider profiles live; None refuses those commands. ``notifier``: sd_notify, or None.
         ``socket_group``, ``peer_lookup`` and ``server_options`` go to :class:`ControlServer`.
+        ``core_builder``: params -> Core, run in the builder thread (tests slow or fail it).
         Raises SocketInUse when another daemon serves the path.
         """
         def server(handler: Any) -> ControlServer:
@@ -170,7 +174,7 @@ class ControlService:
                   state_dir=Path(state_dir) if state_dir is not None else None,
                   params_path=Path(params_path) if params_path is not None else None,
                   notifier=notifier, recorder=getattr(session, "recorder", None),
-                  budget_requests=budget_requests)
+                  budget_requests=budget_requests, core_builder=core_builder)
         if svc.server is not None:
             svc.server.open()
         session.loop.on_tick = svc.on_tick
@@ -184,6 +188,7 @@ class ControlService:
         """Answer what fits, close the socket, wait for a file being written, STOPPING=1."""
         if self.loop.on_tick == self.on_tick:
             self.loop.on_tick = self._chained
+        self.changes.refuse_all("the daemon is stopping: the change was not put in force")
         if self._worker is not None:
             self._worker.shutdown(wait=True)   # a save in progress ends (atomic either way)
             self._worker = None
@@ -209,6 +214,8 @@ class ControlService:
                 self._finish_run()
             if self.server is not None:
                 self.server.poll(now, budget_requests=self.budget_requests, budget_ns=self.budget_ns)
+            if self.changes.busy:
+                self.changes.poll(self._standby()[0])
             self._notify(now)
         except Exception:  # noqa: BLE001 - see docstring
             self.counters["tick_errors"] += 1
@@ -348,52 +355,72 @@ class ControlService:
             self._list_cache = (self.params, EncodedJSON.of(param_list(self.params)))
         return self._list_cache[1]
 
-    def _param_set(self, req: Request, peer: Peer) -> dict[str, Any]:
+    def _param_set(self, req: Request, peer: Peer) -> PendingReply:
+        """Answered once the change is in force (from ``from_tick`` on) or refused."""
         name, value = req.args["name"], req.args["value"]
-        standby, state = self._standby()
         try:
             self._not_commissioning("param set")
-            new, result = param_set(self.params, name, value, standby=standby, state=state)
-            if result["changed"]:
-                self.apply(new, "param.set", peer)
-        except (ParameterError, RequestRefused) as exc:
+        except RequestRefused as exc:
             self._record_refusal("param.set", {name: {"old": self.params.get(name), "new": value}}, exc, peer)
             raise
-        result["from_tick"] = self.loop.tick + 1
-        return result
+        pending = PendingReply()
 
-    def apply(self, new: ParamSet, source: str, peer: Peer | None) -> dict[str, dict[str, Any]]:
-        """Swap in ``new`` (already checked against the When rules) for the next period.
+        def answer(o: Outcome) -> dict[str, Any]:
+            after = o.after if o.after is not None else o.before
+            return {"name": name, "old": o.before[name], "value": after[name],
+                    "changed": after[name] != o.before[name], "from_tick": self._from_tick(o)}
 
-        Builds its core first: a block may refuse what no single range can (e.g. (5.15) on
-        J_n, B_n, or safety.downhill_speed_m_s < safety.overspeed_m_s); then the ParameterError
-        names the parameter being changed and nothing is applied. Returns the changes.
-        """
-        old = self.params
-        changes = {k: {"old": v, "new": w} for k, (v, w) in old.diff(new).items()}
-        if not changes:
-            return changes
-        try:
-            core = build_core(core_config(new))
-        except ValueError as exc:  # ParameterError of a block, or numpy's LinAlgError (no Riccati solution)
-            first = next(iter(changes))
-            raise ParameterError(first, new[first], f"does not fit the other parameters: {exc}") from None
-        standby_change = any(old.schema[k].when is not When.LIVE for k in changes)
+        self.submit({name: value}, "param.set", peer, pending=pending, answer=answer)
+        return pending
+
+    def submit(self, values: Mapping[str, Any], source: str, peer: Peer | None, *,
+               pending: PendingReply | None = None, answer: Callable[[Outcome], Any] | None = None,
+               then: Callable[[Outcome], None] | None = None, standby_only: str | None = None) -> None:
+        """Queue a change of ``values`` (:mod:`hfmcd.runtime.rebuild`: built off the loop
+        thread, in force from a tick boundary). Once decided: recorded on `/params` (with the
+        tick it applies from, or the refusal), ``then(outcome)`` called, and ``pending``
+        resolved with ``answer(outcome)`` or refused with the reason."""
+        standby, state = self._standby()
+
+        def done(o: Outcome) -> None:
+            if o.error is not None:
+                asked = {k: {"old": o.before.get(k), "new": v} for k, v in values.items() if o.before.get(k) != v}
+                self._record_refusal(source, asked, o.error, peer)
+            elif o.changes:
+                self._applied(o, source, peer)
+            if then is not None:
+                then(o)
+            if pending is not None:
+                if o.error is not None:
+                    _refuse(pending, source, o.error)
+                else:
+                    pending.resolve(answer(o) if answer is not None else None)
+
+        self.changes.submit(Change(values, source, peer, standby, state, done, standby_only))
+
+    def _swap(self, built: Built) -> int:
+        """The builder's core in force from the next period (loop thread, tick boundary):
+        a live change keeps the core's state (its layout does not depend on live
+        parameters), a standby change starts estimation and control afresh (module
+        docstring). Returns the first tick that runs it."""
         loop = self.loop
-        if standby_change:
-            if loop.state.safety.state != SafetyState.STANDBY:   # the caller skipped apply_changes
-                raise RequestRefused(ErrorCode.REFUSED, f"{', '.join(changes)}: not in STANDBY")
-            loop.state = fresh_state(core, loop.state)
-        loop.core = core
-        self.params = new
+        if built.initial is not None:
+            loop.state = carry_into(built.initial, loop.state)
+        loop.core = built.core                      # type: ignore[assignment]
+        self.params = built.params
+        return loop.tick + 1
+
+    def _applied(self, o: Outcome, source: str, peer: Peer | None) -> None:
         self.counters["param_changes"] += 1
-        tick = loop.tick + 1
-        for k, c in changes.items():
-            log.info("parameter %s: %r -> %r from tick %d (%s by %s)", k, c["old"], c["new"], tick, source,
+        for k, c in o.changes.items():
+            log.info("parameter %s: %r -> %r from tick %d (%s by %s)", k, c["old"], c["new"], o.from_tick, source,
                      peer.describe() if peer else "the daemon")
-        self._record({"tick": tick, "source": source, "changes": changes, "accepted": True,
-                      "restarted_estimation": standby_change, **_who(peer)})
-        return changes
+        self._record({"tick": o.from_tick, "source": source, "changes": o.changes, "accepted": True,
+                      "restarted_estimation": o.restarted, **_who(peer)})
+
+    def _from_tick(self, o: Outcome) -> int:
+        """The first period with the change (a change to the values in force: the next)."""
+        return o.from_tick if o.from_tick is not None else self.loop.tick + 1
 
     def _record_refusal(self, source: str, changes: dict[str, Any], exc: Exception, peer: Peer | None) -> None:
         self.counters["refused_writes"] += 1
@@ -421,27 +448,20 @@ class ControlService:
                 still.append((fut, done))
         self._jobs = still
 
-    def _file_job(self, what: str, fn: Callable[[], Any], answer: Callable[[Any], Any]) -> PendingReply:
-        """Run ``fn`` in the worker; reply ``answer(its result)`` in the loop thread. OSError
-        and ConfigError become ``refused``; ParameterError and a file's bad values
-        ``invalid_param``."""
-        pending = PendingReply()
+    def _file_job(self, what: str, fn: Callable[[], Any], answer: Callable[[Any], Any],
+                  pending: PendingReply | None = None) -> PendingReply:
+        """Run ``fn`` in the worker; reply ``answer(its result)`` in the loop thread, unless
+        it returns DEFERRED (it has passed ``pending`` on). OSError and ConfigError become
+        ``refused``; ParameterError and a file's bad values ``invalid_param``."""
+        pending = pending or PendingReply()
 
         def done(fut: Future[Any]) -> None:
             try:
-                pending.resolve(answer(fut.result()))
-            except ParameterError as exc:
-                pending.refuse(ErrorCode.INVALID_PARAM, str(exc),
-                               {"name": exc.name, "value": _plain(exc.value), "allowed": exc.allowed})
-            except RequestRefused as exc:
-                pending.refuse(exc.code, exc.message, exc.data)
-            except ConfigProblems as exc:      # several bad values in a profile
-                pending.refuse(ErrorCode.INVALID_PARAM, f"{what}: {exc}")
-            except (OSError, ConfigError) as exc:  # no such profile, unreadable, bad YAML
-                pending.refuse(ErrorCode.REFUSED, f"{what}: {exc}")
-            except Exception as exc:  # noqa: BLE001 - a bug: answered, logged, the loop carries on
-                log.exception("control service: %s failed", what)
-                pending.refuse(ErrorCode.INTERNAL, f"{what} failed inside hfmcd: {type(exc).__name__}: {exc}")
+                result = answer(fut.result())
+                if result is not DEFERRED:
+                    pending.resolve(result)
+            except Exception as exc:  # noqa: BLE001 - every failure is answered (_refuse)
+                _refuse(pending, what, exc)
 
         self._job(fn, done)
         return pending
@@ -483,34 +503,40 @@ class ControlService:
                               lambda: save_profile(directory, name, params, reference=ref), answer)
 
     def _load_profile(self, req: Request, peer: Peer) -> PendingReply:
-        """Read in the worker on top of the configuration; checked and applied whole at the
-        tick boundary the reading finished at (the When rules against the state then)."""
+        """Read in the worker on top of the configuration; checked against the state when
+        the reading is done, then built and put in force whole (every value the profile
+        gives, so a change queued before it cannot leave one of its values behind), only
+        while the chair is still in STANDBY."""
         name = check_profile_name(req.args["name"])
         directory = self._need_state_dir("param load", self.profiles_dir)
         base, schema = self.etc_params, self.params.schema
+        source = f"param.load_profile {name}"
+        pending = PendingReply()
 
-        def answer(loaded: ParamSet) -> dict[str, Any]:
-            current = self.params
-            wanted = {k: w for k, (_v, w) in current.diff(loaded).items()}
+        def answer(loaded: ParamSet) -> object:
             standby, state = self._standby()
-            source = f"param.load_profile {name}"
             try:
                 self._not_commissioning("param load")
                 if not standby:
                     # a profile is a rider's whole set: never swapped under a rider, live
-                    # parameters included (issue 7)
+                    # parameters included
                     raise RequestRefused(ErrorCode.REFUSED, f"param load {name}: a rider profile loads only in "
                                          f"STANDBY (now {state}): select assist mode off and wait for STANDBY",
                                          {"state": state})
-                changes = self.apply(apply_changes(current, wanted, standby=standby, state=state), source, peer)
-            except (ParameterError, RequestRefused) as exc:
-                self._record_refusal(source, {k: {"old": current[k], "new": w} for k, w in wanted.items()}, exc, peer)
+            except RequestRefused as exc:
+                current = self.params
+                self._record_refusal(source, {k: {"old": v, "new": w} for k, (v, w) in current.diff(loaded).items()},
+                                     exc, peer)
                 raise
-            return {"message": f"loaded rider profile {name}: {len(changes)} parameter(s) changed",
-                    "changes": changes, "from_tick": self.loop.tick + 1}
+            self.submit(loaded, source, peer, pending=pending, answer=lambda o: {
+                "message": f"loaded rider profile {name}: {len(o.changes)} parameter(s) changed",
+                "changes": o.changes, "from_tick": self._from_tick(o)},
+                standby_only=f"param load {name}: a rider profile loads only in STANDBY, and the chair left it "
+                             "before the profile was put in force: select assist mode off and wait for STANDBY")
+            return DEFERRED
 
         return self._file_job(f"loading rider profile {name}",
-                              lambda: load_profile(directory, name, schema, base=base), answer)
+                              lambda: load_profile(directory, name, schema, base=base), answer, pending)
 
     def _list_profiles(self, _req: Request, _peer: Peer) -> PendingReply | list[str]:
         if self.profiles_dir is None:
@@ -580,6 +606,10 @@ class ControlService:
                                  "and wait for STANDBY, at rest", {"state": state})
         if self.loop.request.stop:
             raise RequestRefused(ErrorCode.REFUSED, f"{kind}: the daemon is stopping")
+        if self.changes.busy:
+            # the run takes the core's seat; a core being built now would land in it
+            raise RequestRefused(ErrorCode.REFUSED, f"{kind}: a parameter change is being put in force; "
+                                 "try again in a moment")
 
     def _begin(self, run: CommissioningRun) -> dict[str, Any]:
         if self.loop.request.assist_mode != AssistMode.OFF:
@@ -665,16 +695,10 @@ class ControlService:
             values = dict(run.status.result.parameters())    # type: ignore[union-attr]
             if run.kind == CALIBRATE:
                 values["calibration.done"] = True
-            standby, state = self._standby()
-            try:
-                new = apply_changes(self.params, values, standby=standby, state=state)
-                run.applied = self.apply(new, run.kind, run.peer)
-            except (ParameterError, RequestRefused) as exc:
-                run.apply_error = exc.message if isinstance(exc, RequestRefused) else str(exc)
-                self._record_refusal(run.kind, {k: {"old": self.params[k], "new": v} for k, v in values.items()},
-                                     exc, run.peer)
+            run.applying = True
+            self.submit(values, run.kind, run.peer, then=lambda o: _settle(run, o))
 
-    def _identify_apply(self, req: Request, peer: Peer) -> dict[str, Any]:
+    def _identify_apply(self, req: Request, peer: Peer) -> PendingReply:
         if req.args["confirm"] is not True:
             raise RequestRefused(ErrorCode.REFUSED, "identify.apply needs confirm: true (the operator's confirmation)")
         self._not_commissioning("identify.apply")
@@ -685,18 +709,16 @@ class ControlService:
                                  "(run `hfmcd identify` first)")
         if run.applied is not None:   # type: ignore[union-attr]
             raise RequestRefused(ErrorCode.REFUSED, "identify.apply: this proposal was applied already")
-        values = dict(st.result.proposal.parameters)
-        standby, state = self._standby()
-        try:
-            new = apply_changes(self.params, values, standby=standby, state=state)
-            changes = self.apply(new, "identify", peer)
-        except (ParameterError, RequestRefused) as exc:
-            self._record_refusal("identify", {k: {"old": self.params[k], "new": v} for k, v in values.items()},
-                                 exc, peer)
-            raise
-        run.applied = changes     # type: ignore[union-attr]
-        return {"message": f"identification applied: {len(changes)} parameter(s) changed "
-                           "('hfmcd param save' keeps them)", "changes": changes, "from_tick": self.loop.tick + 1}
+        if run.applying:   # type: ignore[union-attr]
+            raise RequestRefused(ErrorCode.REFUSED, "identify.apply: this proposal is being applied")
+        run.applying = True   # type: ignore[union-attr]
+        pending = PendingReply()
+        self.submit(dict(st.result.proposal.parameters), "identify", peer, pending=pending,
+                    then=lambda o: _settle(run, o, keep_error=False), answer=lambda o: {   # type: ignore[arg-type]
+                        "message": f"identification applied: {len(o.changes)} parameter(s) changed "
+                                   "('hfmcd param save' keeps them)",
+                        "changes": o.changes, "from_tick": self._from_tick(o)})
+        return pending
 
     def _stop_cmd(self, _req: Request, peer: Peer) -> dict[str, Any]:
         log.info("stop requested by %s", peer.describe())
@@ -704,11 +726,35 @@ class ControlService:
         return {"message": "stopping: the assist ramps to zero, the record is finished, then hfmcd exits"}
 
 
-def fresh_state(core: Core, old: CoreState) -> CoreState:
-    """``core``'s initial state, keeping the safety monitor's memory (latches, rejection
-    buckets) and the node freshness of ``old``; the start-up wait begins again."""
-    return core.initial_state()._replace(safety=old.safety._replace(ready_ticks=0),
-                                         ticks_since_valid=old.ticks_since_valid)
+def _settle(run: CommissioningRun, o: Outcome, keep_error: bool = True) -> None:
+    """A run's result is in force (``applied``: the changes) or refused (``apply_error``;
+    not kept for ``identify.apply``, whose client gets the refusal and may ask again)."""
+    run.applying = False
+    if o.error is None:
+        run.applied = o.changes
+    elif keep_error:
+        run.apply_error = o.error.message if isinstance(o.error, RequestRefused) else str(o.error)
+
+
+DEFERRED = object()   # a file job's answer has handed its PendingReply on
+
+
+def _refuse(pending: PendingReply, what: str, exc: Exception) -> None:
+    """Answer ``pending`` with the error reply for ``exc``: ParameterError and a file's bad
+    values ``invalid_param`` (naming the parameter), RequestRefused its own code, OSError
+    and ConfigError ``refused``; anything else is a bug, logged and answered ``internal``."""
+    if isinstance(exc, ParameterError):
+        pending.refuse(ErrorCode.INVALID_PARAM, str(exc),
+                       {"name": exc.name, "value": _plain(exc.value), "allowed": exc.allowed})
+    elif isinstance(exc, RequestRefused):
+        pending.refuse(exc.code, exc.message, exc.data)
+    elif isinstance(exc, ConfigProblems):      # several bad values in a profile
+        pending.refuse(ErrorCode.INVALID_PARAM, f"{what}: {exc}")
+    elif isinstance(exc, (OSError, ConfigError)):  # no such profile, unreadable, bad YAML
+        pending.refuse(ErrorCode.REFUSED, f"{what}: {exc}")
+    else:
+        log.error("control service: %s failed", what, exc_info=exc)
+        pending.refuse(ErrorCode.INTERNAL, f"{what} failed inside hfmcd: {type(exc).__name__}: {exc}")
 
 
 def _who(peer: Peer | None) -> dict[str, Any]:
