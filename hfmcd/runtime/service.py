@@ -327,7 +327,8 @@ class ControlService:
         if self.run is not None:
             result["commissioning"] = {k: v for k, v in self.run.describe().items() if k != "result"}
         result["params"] = {"differ_from_configuration": self._differ_count(),
-                            "saved_to": str(self.params_path) if self.params_path else None}
+                            "saved_to": str(self.params_path) if self.params_path else None,
+                            "changes": self.changes.stats()}
         result["ipc"] = self.server.stats() if self.server is not None else None
         n = self.notifier
         if n is not None and n.enabled:
