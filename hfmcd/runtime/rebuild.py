@@ -39,10 +39,11 @@ from __future__ import annotations
 
 import logging
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from queue import SimpleQueue
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,24 +72,52 @@ def default_build(params: ParamSet) -> Core:
     return build_core(core_config(params))
 
 
+class Job:
+    """A job handed to the :class:`CooperativeWorker`: ``done`` turns true once ``result``
+    (or ``error``) is set. Plain attributes, so that the loop thread's check each period is
+    an attribute read, not a lock (as ``concurrent.futures.Future.done`` takes)."""
+
+    __slots__ = ("fn", "args", "done", "result", "error")
+
+    def __init__(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+        self.fn, self.args = fn, args
+        self.done = False
+        self.result: Any = None
+        self.error: BaseException | None = None
+
+
 class CooperativeWorker:
     """One thread running jobs in order, sleeping ``rest_s`` after each ``slice_ns`` of
     work (module docstring). ``max_hold_ns``: the longest stretch it ran without a sleep
-    (a C call is not interrupted: the figure says how long it actually held on)."""
+    (a C call is not interrupted, nor is a thread the kernel preempts: the figure says how
+    long it actually held on)."""
 
     def __init__(self, name: str, slice_ns: int = SLICE_NS, rest_s: float = REST_S) -> None:
         self.slice_ns = slice_ns
         self.rest_s = rest_s
         self.max_hold_ns = 0
         self.rests = 0
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._jobs: SimpleQueue[Job | None] = SimpleQueue()
+        self._thread = threading.Thread(target=self._serve, name=name, daemon=True)
+        self._thread.start()
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
-        return self._pool.submit(self._yielding, fn, args)
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Job:
+        job = Job(fn, args)
+        self._jobs.put(job)
+        return job
 
     def shutdown(self) -> None:
-        """Wait for the job running (a build takes milliseconds), drop none queued."""
-        self._pool.shutdown(wait=True)
+        """Finish the jobs handed over (a build takes milliseconds), then end the thread."""
+        self._jobs.put(None)
+        self._thread.join()
+
+    def _serve(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            try:
+                job.result = self._yielding(job.fn, job.args)
+            except BaseException as exc:  # noqa: BLE001 - handed to the loop thread with the job
+                job.error = exc
+            job.done = True
 
     def _yielding(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
         clock, sleep, slice_ns, rest = time.monotonic_ns, time.sleep, self.slice_ns, self.rest_s
@@ -242,7 +271,7 @@ class ParamChanges:
         self._name = name
         self._queue: deque[Change] = deque()
         self._batch: list[Change] = []
-        self._future: Future[Built] | None = None
+        self._job: Job | None = None
         self._worker: CooperativeWorker | None = None
         self.counters = dict.fromkeys(("submitted", "batches", "applied", "refused", "requeued", "errors"), 0)
         self.max_swap_ns = 0          # the loop thread's longest swap (core, state, params)
@@ -250,7 +279,7 @@ class ParamChanges:
     @property
     def busy(self) -> bool:
         """A change is queued or being built."""
-        return bool(self._queue) or self._future is not None
+        return bool(self._queue) or self._job is not None
 
     @property
     def worker(self) -> CooperativeWorker | None:
@@ -264,21 +293,21 @@ class ParamChanges:
 
     def poll(self, in_standby: bool) -> None:
         """Once a period, in the loop thread: put a finished build in force, start the next."""
-        fut = self._future
-        if fut is not None:
-            if not fut.done():
+        job = self._job
+        if job is not None:
+            if not job.done:
                 return
-            self._future, batch, self._batch = None, self._batch, []
-            try:
-                built = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a bug in a block: refused, logged, the loop carries on
+            self._job, batch, self._batch = None, self._batch, []
+            exc = job.error
+            if exc is not None:
+                # a bug in a block: refused, logged, the loop carries on
                 self.counters["errors"] += 1
                 log.error("building the core for %d parameter change(s) failed", len(batch), exc_info=exc)
                 err = RequestRefused(ErrorCode.INTERNAL, f"the core could not be built inside hfmcd: "
                                      f"{type(exc).__name__}: {exc}")
                 self._finish([Outcome(c, self._current(), error=err) for c in batch])
             else:
-                self._put_in_force(built, in_standby)
+                self._put_in_force(job.result, in_standby)
         if self._queue:
             self._start()
 
@@ -294,7 +323,7 @@ class ParamChanges:
             self._worker = CooperativeWorker(self._name)
         self._batch = batch
         self.counters["batches"] += 1
-        self._future = self._worker.submit(build_batch, base, batch, self._build)
+        self._job = self._worker.submit(build_batch, base, batch, self._build)
 
     def _put_in_force(self, built: Built, in_standby: bool) -> None:
         if not in_standby:
@@ -334,7 +363,7 @@ class ParamChanges:
             self._worker.shutdown()
             self._worker = None
         pending = [*self._batch, *self._queue]
-        self._batch, self._future = [], None
+        self._batch, self._job = [], None
         self._queue.clear()
         base = self._current()
         self._finish([Outcome(c, base, error=RequestRefused(ErrorCode.REFUSED, message)) for c in pending])
@@ -367,5 +396,5 @@ def fresh_state(core: Core, old: CoreState) -> CoreState:
     return carry_into(core.initial_state(), old)
 
 
-__all__ = ["Built", "Change", "CooperativeWorker", "Outcome", "ParamChanges", "build_batch", "carry_into",
+__all__ = ["Built", "Change", "CooperativeWorker", "Job", "Outcome", "ParamChanges", "build_batch", "carry_into",
            "default_build", "fresh_state", "REST_S", "SLICE_NS"]
