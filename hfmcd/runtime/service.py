@@ -13,10 +13,12 @@ Each period, after the loop's write phase (in the loop thread):
 1. finished file jobs (``param.save``, profiles) are answered, a loaded profile applied;
 2. a ``reset`` asked for last period is answered from the safety decision it produced;
 3. the control socket is polled: at most ``budget_requests`` requests, or what fits in a
-   tenth of a period (:meth:`ControlServer.poll`); a parameter change builds the new core
-   (``build_core(core_config(params))``: blocks are cached per configuration, ~1 ms for a
-   live change) and swaps ``loop.core``, so the *next* period runs with it;
-4. sd_notify: READY=1 after the first period, STATUS= when the safety state, the assist
+   tenth of a period (:meth:`ControlServer.poll`); a parameter change is queued;
+4. the parameter changes (:mod:`hfmcd.runtime.rebuild`): a core built meanwhile by the
+   builder thread is swapped into ``loop.core`` (state carried over), so the *next* period
+   runs with it, and its changes are recorded and answered; queued changes go to the
+   builder as the next batch. The loop thread never builds a core: that takes 0.4-16 ms;
+5. sd_notify: READY=1 after the first period, STATUS= when the safety state, the assist
    mode or the leading fault changes, WATCHDOG=1 at the pacer's fraction of
    ``$WATCHDOG_USEC`` while the loop is healthy, STOPPING=1 when the shutdown begins.
 
@@ -32,8 +34,8 @@ Commissioning (``calibrate``, ``balance``, ``identify``; :mod:`hfmcd.runtime.com
 needs STANDBY; the service selects assist mode OFF for it and puts the run in the loop's
 core seat, so it sees every period's input in that period; while it lasts, mode changes,
 parameter writes and profile loads are refused. Once it is over the real core is back
-and a calibration's values are applied through :meth:`ControlService.apply` (recorded on
-`/params`, kept by ``param save``) with ``calibration.done`` true, a balance's φ0 the same way
+and a calibration's values are applied through :meth:`ControlService.submit`, as any change
+(recorded on `/params`, kept by ``param save``), with ``calibration.done`` true, a balance's φ0 the same way
 (``chair.phi0_rad``, source ``balance``; it needs a calibration first, as φ̂ is measured in
 the calibrated IMU's frame); an identification's
 proposal waits for ``identify.apply`` with ``confirm: true``. Without a calibration (or
