@@ -12,11 +12,13 @@ not used before (no core cached for it). For each change, interleaved:
 2. **now** — the loop thread's share of the same kind of change: ``ControlService.submit``
    (queued) plus every ``ParamChanges.poll`` of the periods until the change is in force
    (handing the batch to the builder, the periods it is built in, the swap, the `/params`
-   record and the outcome), each timed around the call. Between periods the loop sleeps
+   record and the outcome), each timed around the call, in all and the most of it in one
+   period (what a deadline sees). Between periods the loop sleeps
    1.7 ms, the idle part of a 2 ms period (compute ~0.3 ms), so that the builder thread
    runs when the real loop would let it.
 
-Printed: percentiles of both (µs), their ratio, the builder's wall time per change and its
+Printed: percentiles of both (µs; CPU time of the loop thread, and wall time, which
+includes its waits for the GIL), their ratio, the builder's wall time per change and its
 longest hold of the GIL. Then the correctness check: after each change the loop's core and
 state step the last periods' inputs again beside a core built directly from the new
 parameters (``Core(core_config(...))``, not the cache), and the outputs and states must be
@@ -112,6 +114,7 @@ def run(n: int) -> dict[str, np.ndarray | int]:
         time.sleep(IDLE_S)
     changes.poll, changes._swap = timed_poll, watched_swap
     before, now, wall = [], [], []      # (wall, CPU) pairs; wall per change
+    worst = []                          # per change, the most its share took in one period (wall)
     inputs: list = []
     for i in range(n):
         # before: a value of its own, so that this build is a cache miss too
@@ -133,6 +136,8 @@ def run(n: int) -> dict[str, np.ndarray | int]:
         if not done or done[0].error is not None:
             raise Failed(f"change {i} was not put in force: {done[0].error if done else 'no outcome'}")
         now.append((submit[0] + sum(w for w, _c in polls), submit[1] + sum(c for _w, c in polls)))
+        # in the daemon the request is queued in the period of the first poll
+        worst.append(max([submit[0] + polls[0][0]] + [w for w, _c in polls[1:]]))
         wall.append(time.perf_counter_ns() - t0)
         _check(session, svc.params, inputs, kept[-1])
     hold = changes.worker.max_hold_ns if changes.worker is not None else 0
@@ -142,7 +147,7 @@ def run(n: int) -> dict[str, np.ndarray | int]:
         raise Failed("no change measured")
     b, w = np.array(before) / 1e3, np.array(now) / 1e3
     return {"before_wall": b[:, 0], "before_cpu": b[:, 1], "now_wall": w[:, 0], "now_cpu": w[:, 1],
-            "wall": np.array(wall) / 1e6, "hold": hold}
+            "worst": np.array(worst) / 1e3, "wall": np.array(wall) / 1e6, "hold": hold}
 
 
 def report(r: dict, n: int) -> str:
@@ -163,6 +168,7 @@ def report(r: dict, n: int) -> str:
         row("before, CPU: core built in the loop", r["before_cpu"]),
         f"  ratio before/now, CPU: {ratio('cpu')}",
         row("now, wall (waits for the GIL too)", r["now_wall"]),
+        row("now, wall, the most in one period", r["worst"]),
         row("before, wall", r["before_wall"]),
         f"  ratio before/now, wall: {ratio('wall')}",
         row("builder: submit to in force (wall)", r["wall"], "ms"),
