@@ -58,9 +58,11 @@ log = logging.getLogger("hfmcd.rebuild")
 
 # The longest the builder runs before it sleeps: at 500 Hz a period is late (an overrun)
 # from 1 ms (loop.overrun_fraction 0.5); a wake-up that finds the builder mid-slice waits
-# at most this plus the builder's longest C call (under 0.1 ms measured: scipy's expm with
-# a single-threaded BLAS), a third of that limit, leaving the rest to the machine's own
-# wake-up latency (70-180 µs on this VM).
+# at most this plus the longest stretch between two of the hook's call events (CPU time
+# measured over builds of six parameters: at most 0.25 ms pure, 0.38 ms compiled, for
+# chair.J_theta, whose change solves Riccati; 0.1-0.2 ms for live parameters), 0.6 ms in
+# all, leaving the rest to the machine's own wake-up latency (70-180 µs on this VM). The
+# hook sees only calls of Python functions: a long loop without one is not interrupted.
 SLICE_NS = 200_000
 # Its sleep then: long enough for a loop thread waiting on the GIL to be woken and take it
 # (a few tens of µs), short enough that a build is done within a few periods.
