@@ -20,6 +20,8 @@ import pytest
 
 from hfmcd.ipc.client import ControlClient, RequestRefused
 from hfmcd.params.schema import ParamSet
+from hfmcd.record import open_record
+from hfmcd.replay import run_replay
 from hfmcd.runtime.rebuild import default_build
 from hfmcd.types import AssistMode, SafetyState
 
@@ -221,3 +223,28 @@ def test_a_change_not_in_force_when_the_daemon_stops_is_refused(served):
     with pytest.raises(RequestRefused) as info:
         asked.result()
     assert info.value.code == "refused" and "the daemon is stopping" in info.value.message
+
+
+def test_a_batch_with_a_standby_change_is_recorded_so_that_replay_is_exact(served):
+    """A live change and a standby change built as one batch (one tick): only the standby
+    change's record says it restarted estimation, and the record replays bit for bit."""
+    gate = Gate()
+    s = served("standstill", mode=AssistMode.OFF, record=True, core_builder=gate)
+    s.run_for(0.2)
+    first = Asked(s, "param.set", name="feedforward.alpha", value=1.05)
+    step_until(s, building(s), "the first change being built")
+    live = Asked(s, "param.set", name="feedforward.alpha", value=1.1)
+    step_until(s, queued(s, 1), "the live change queued")
+    lateral = Asked(s, "param.set", name="lateral.type", value=2)
+    step_until(s, queued(s, 2), "the standby change queued")
+    gate.open.set()
+    step_until(s, lambda: first.done and live.done and lateral.done, "every reply")
+    tick = lateral.result()["from_tick"]
+    assert live.result()["from_tick"] == tick > first.result()["from_tick"]
+    s.run_for(0.2)
+    path = s.finish().record_path
+    with open_record(path) as r:
+        records = [m.data for m in r.messages(["/params"])]
+    assert [(r["tick"], r["restarted_estimation"]) for r in records] == [
+        (first.result()["from_tick"], False), (tick, False), (tick, True)]
+    assert run_replay(path, check=True).ok
