@@ -4,6 +4,12 @@ its own builder thread), a client in this process making 100 ``param.set`` calls
 values while the chair is ACTIVE, and the loop keeping its period (docs/daemon.md, "Live
 parameter changes").
 
+The daemon runs with SCHED_FIFO 50 (``realtime.sched_fifo_priority``, as the chair should;
+the builder thread inherits it): under the default scheduler the other work on this machine
+starves the loop by itself (3545 overruns in the control windows of one such run), and may
+preempt the builder while it holds the GIL, which is the machine's doing, not the change's.
+Where SCHED_FIFO is refused (no CAP_SYS_NICE) the daemon warns and runs without it.
+
 The criterion. This 2-core machine is shared with other work, so the loop has overruns of
 its own, changes or not. The test runs ten rounds, each a control window without changes
 and a window of the same length with ten changes (new feedforward.alpha values, one after
