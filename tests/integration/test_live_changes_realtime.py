@@ -39,7 +39,7 @@ from hfmcd.ipc.client import ControlClient
 
 ROOT = Path(__file__).resolve().parents[2]
 ROUNDS, CHANGES_PER_ROUND = 10, 10
-WINDOW_S = 2.0          # each window: ten changes take ~0.1-0.3 s of it here
+WINDOW_S = 2.0          # each window: ten changes take ~0.2-0.4 s of it here
 START_TIMEOUT_S = 30.0  # the daemon's start (imports, warm-up, 1 s of start-up wait)
 REALTIME_CONFIG = "realtime.sched_fifo_priority: 50\n"   # module docstring
 
