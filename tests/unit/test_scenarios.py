@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import pytest
 
-from hfmcd.errors import ParameterError
+from hfmcd.errors import ConfigError, ParameterError
 from hfmcd.sim.plant import PitchContact, PlantParameters
-from hfmcd.sim.rider import HandsOff, PushStrokes
+from hfmcd.sim.rider import (HandsOff, HelperPush, OneHandStrokes, Overlay, PushStrokes,
+                             Sequence, WheelieAction)
+from hfmcd.sim.scenario_file import (ScenarioFileError, load_scenario, parse_scenario,
+                                     resolve_scenario, shipped_names, shipped_scenario)
 from hfmcd.sim.scenarios import ARM_S, SCENARIOS, Course, Scenario, Segment, level_course, scenario
 from hfmcd.sim.sensors import SensorParameters
 from hfmcd.sim.simulation import ChairSimulation
@@ -296,3 +300,193 @@ def test_scenario_validation():
         short_scenario(rider=3)
     with pytest.raises(ParameterError, match="initial_charge"):
         short_scenario(initial_charge=1.5)
+
+
+# --- scenario files ------------------------------------------------------------------------------
+
+def _same(a, b, path: str) -> None:
+    """a and b equal field for field, of the same types, down to floats and ints (dataclass
+    fields including the derived ones, tuples element by element)."""
+    assert type(a) is type(b), (path, type(a), type(b))
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            _same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
+    elif isinstance(a, tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and math.isnan(a):
+        assert math.isnan(b), path
+    else:
+        assert a == b, (path, a, b)
+
+
+def test_shipped_files_give_exactly_the_old_python_scenarios():
+    from frozen_scenarios import FROZEN
+
+    assert ARM_S == 1.5                  # the frozen copy was written with it
+    assert sorted(SCENARIOS) == sorted(FROZEN) == sorted(shipped_names())
+    for name, old in FROZEN.items():
+        _same(SCENARIOS[name], old, name)
+        _same(shipped_scenario(name).scenario, old, name)
+
+
+def test_shipped_specs_are_the_default_chair_uncommissioned_without_faults():
+    # what every existing closed-loop figure ran: the default plant, sensors and daemon
+    for name in shipped_names():
+        spec = shipped_scenario(name)
+        assert spec.plant_params() == PlantParameters()
+        assert spec.sensor_params() == SensorParameters()
+        assert spec.daemon_changes() == {} and spec.faults == ()
+
+
+GOOD = """\
+duration_s: 60
+seed: 1
+course:                      # slopes in rad
+  - {length_m: 2}
+  - {length_m: 40, slope_rad: 0.08, camber_rad: 0.0}
+rider: {mass_kg: 120, hands: both, peak_nm: 15, cruise_m_s: 0.9, lean_rad: -0.08, stop_s: 40}
+chair: {encoder_counts_per_rev: 256}
+commissioned: true
+faults:
+  - {at_s: 12, node: IMU, kind: gyro_impulse, rate_rad_s: 1.0, duration_s: 0.1}
+  - {at_s: 20, node: RIM_L, kind: bias, torque_nm: 40}
+  - {at_s: 25, node: MOTOR_R, kind: motor_fault, bits: [overcurrent, encoder], until_s: 26}
+  - {at_s: 30, node: RIM_R, kind: counter_jump}
+"""
+
+
+def test_the_example_file_builds_the_chair_rider_and_faults_it_says():
+    spec = parse_scenario(GOOD, "good.yaml", default_name="good")
+    sc = spec.scenario
+    assert sc.name == "good" and sc.duration_s == 60.0 and sc.seed == 1
+    assert sc.course.segments == (Segment(2.0), Segment(40.0, along_slope_rad=0.08))
+    # the simple form: at rest hands off until ARM_S, then push strokes
+    assert sc.rider == PushStrokes(peak_nm=15.0, start_s=ARM_S, stop_s=40.0, lean_rad=-0.08,
+                                   cruise_m_s=0.9)
+    assert spec.plant_params() == PlantParameters().for_rider(120.0)
+    sensors = spec.sensor_params()
+    assert sensors.encoder_counts_per_rev == 256
+    (imp,) = sensors.gyro_impulses
+    assert (imp.start_s, imp.rate_rad_s) == (12.0, 1.0)
+    assert imp.start_s + imp.duration_s == pytest.approx(12.1, abs=1e-12)
+    bias, motor, jump = spec.node_faults()
+    assert (bias.node, bias.at_s, bias.until_s, dict(bias.injection)) == (
+        "RIM_L", 20.0, math.inf, {"bias": {"torque_nm": 40.0}})
+    assert (motor.motor_fault_bits, motor.until_s) == (0b101, 26.0)
+    assert jump.injection == {"counter_jump": 5} and jump.line == 13
+
+
+def test_commissioned_gives_the_daemon_the_riders_true_model():
+    spec = parse_scenario(GOOD, "good.yaml")
+    truth = PlantParameters().for_rider(120.0).nominal_chair_model()
+    ch = spec.daemon_changes()
+    assert ch["chair.encoder_counts_per_rev"] == 256
+    for name in ("J_theta", "B_theta", "J_yaw", "B_yaw", "J_phi", "B_phi", "phi0_rad"):
+        assert ch[f"chair.{name}"] == getattr(truth, name), name
+    # the proposal's nominal values: on the stability side of (5.15), per wheel below the truth
+    assert ch["sensorless.J_n"] < truth.J_theta / 2 and ch["sensorless.B_n"] < truth.B_theta / 2
+    # and the daemon's parameters take them (every value within its range)
+    from hfmcd.params.tunables import TUNABLES
+    TUNABLES.defaults().with_changes(ch)
+    uncommissioned = parse_scenario(GOOD.replace("commissioned: true", "commissioned: false"))
+    assert uncommissioned.daemon_changes() == {"chair.encoder_counts_per_rev": 256}
+
+
+def test_rich_rider_forms_build_overlays_and_sequences():
+    text = """\
+duration_s: 30
+course: [{length_m: 100}]
+rider:
+  sequence:
+    - {at_s: 0, kind: hands_off}
+    - at_s: 5
+      patterns:
+        - {kind: one_hand, side: left, peak_nm: 9}
+        - {kind: helper, force_n: 30}
+    - {at_s: 20, kind: wheelie, hold_s: 2}
+"""
+    rider = parse_scenario(text).scenario.rider
+    assert rider == Sequence(((0.0, HandsOff()),
+                              (5.0, Overlay((OneHandStrokes(side="left", peak_nm=9.0),
+                                             HelperPush(force_n=30.0)))),
+                              (20.0, WheelieAction(hold_s=2.0))))
+
+
+def _problems(text: str) -> list[str]:
+    with pytest.raises(ScenarioFileError) as info:
+        parse_scenario(text, "scenario.yaml")
+    assert isinstance(info.value, ConfigError)           # hfmcd exits 78 on it
+    return info.value.problems
+
+
+BASE = "duration_s: 10\ncourse: [{length_m: 10}]\n"
+
+
+@pytest.mark.parametrize("text, expected", [
+    # the line of the value and the key's path
+    (BASE + "rider:\n  hands: both\n  mass_kg: 400\n",
+     "scenario.yaml:5: rider.mass_kg: 400 out of range [30, 200] kg"),
+    (BASE + "rider: {}\nchair: {encoder_counts_per_rev: 8}\n",
+     "scenario.yaml:4: chair.encoder_counts_per_rev: 8 out of range [16, 65535] counts"),
+    (BASE + "rider: {}\nwind_m_s: 3\n", "scenario.yaml:4: wind_m_s: unknown key"),
+    (BASE + "rider: {cadence_hz: 1}\n", "scenario.yaml:3: rider.cadence_hz: unknown key"),
+    (BASE + "rider: {peak_nm: fast}\n", "scenario.yaml:3: rider.peak_nm: 'fast' must be a number"),
+    (BASE + "rider: {}\ncommissioned: 1\n", "scenario.yaml:4: commissioned: 1 must be true or false"),
+    # the rider class's own range check, reported at its key
+    (BASE + "rider:\n  patterns:\n    - kind: push\n      lean_rad: 0.9\n",
+     "scenario.yaml:6: rider.patterns[0].lean_rad: 0.9 must be in [-0.5, 0.5] rad"),
+    (BASE + "rider: {patterns: [{kind: moonwalk}]}\n",
+     "scenario.yaml:3: rider.patterns[0].kind: 'moonwalk' must be one of push, one_hand"),
+    ("duration_s: 10\ncourse:\n  - {length_m: 10, slope_rad: 0.5}\nrider: {}\n",
+     "scenario.yaml:3: course[0].slope_rad: 0.5 must be in [-0.35, 0.35] rad"),
+    ("duration_s: 1e3\ncourse: [{length_m: 10}]\nrider: {}\n",
+     "scenario.yaml:1: duration_s: '1e3' must be a number (YAML reads an exponent"),
+    (BASE + "rider: {}\nfaults:\n  - {at_s: 1, node: RIM_X, kind: silent}\n",
+     "scenario.yaml:5: faults[0].node: 'RIM_X' must be one of MOTOR_L"),
+    (BASE + "rider: {}\nfaults:\n  - {at_s: 1, node: RIM_L, kind: bias, pitch_rate_rad_s: 1}\n",
+     "scenario.yaml:5: faults[0].pitch_rate_rad_s: unknown key"),
+    (BASE + "rider: {}\nfaults:\n  - {at_s: 1, node: RIM_L, kind: gyro_impulse, rate_rad_s: 1, "
+     "duration_s: 1}\n", "scenario.yaml:5: faults[0].node: gyro_impulse is a fault of the IMU"),
+    (BASE + "rider: {}\nfaults:\n  - {at_s: 5, node: IMU, kind: silent, until_s: 4}\n",
+     "scenario.yaml:5: faults[0].until_s: 4.0 must be after at_s = 5.0 s"),
+    (BASE + "rider: {}\nfaults:\n  - {at_s: 1, node: IMU, kind: counter_jump, frames: 20}\n",
+     "scenario.yaml:5: faults[0].frames: 20 out of range [1, 14] frames"),
+    ("duration_s: 10\nrider: {}\n", "scenario.yaml:1: 'course' is required"),
+    ("duration_s: [10\n", "scenario.yaml:2: YAML syntax error"),
+])
+def test_bad_files_name_the_line_and_the_key(text, expected):
+    problems = _problems(text)
+    assert any(p.startswith(expected) for p in problems), problems
+
+
+def test_every_problem_of_a_file_is_reported_at_once():
+    problems = _problems(BASE + "rider: {mass_kg: 10, peak_nm: x}\nseed: -1\n")
+    assert len(problems) == 3, problems
+
+
+def test_the_fault_tables_match_the_simulated_nodes():
+    # written out in scenario_file so that reading a scenario needs no bus side (import layers)
+    from hfmcd.protocol.samples import MotorFault
+    from hfmcd.sim import nodes
+    from hfmcd.sim import scenario_file as sf
+
+    assert sf.NODE_NAMES == nodes.NODE_NAMES
+    classes = {"MOTOR_L": nodes.MotorNode, "MOTOR_R": nodes.MotorNode, "RIM_L": nodes.RimNode,
+               "RIM_R": nodes.RimNode, "IMU": nodes.ImuNode}
+    for name, cls in classes.items():
+        assert set(sf.VALUE_FIELDS[name]) == cls.VALUE_FIELDS, name
+    assert sf.MOTOR_FAULT_BITS == {f.name.lower(): int(f) for f in MotorFault}
+
+
+def test_a_file_is_named_after_itself_and_missing_files_are_refused(tmp_path):
+    path = tmp_path / "my-ramp.yaml"
+    path.write_text(BASE + "rider: {}\n")
+    assert load_scenario(path).name == "my-ramp"
+    assert resolve_scenario(str(path)).name == "my-ramp"
+    assert resolve_scenario("uphill").scenario is not None
+    with pytest.raises(ScenarioFileError, match="cannot read"):
+        load_scenario(tmp_path / "none.yaml")
+    with pytest.raises(ParameterError, match="standstill"):
+        resolve_scenario("moon")
