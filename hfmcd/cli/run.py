@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import sys
@@ -31,7 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--state-dir", metavar="DIR", help="where `param save` writes params.yaml and rider profiles "
                    "live, read at start (default $STATE_DIRECTORY, which systemd sets; else none)")
     p.add_argument("--sim", nargs="?", const="tour", metavar="SCENARIO",
-                   help="run against the simulated chair (default scenario: tour)")
+                   help="run against the simulated chair: a shipped scenario's name (default tour) or "
+                        "a scenario file, FILE.yaml (docs/simulator.md)")
+    p.add_argument("--json", action="store_true",
+                   help="with --sim: print one JSON object at the end (safety transitions, each scheduled "
+                        "fault and when it was detected, the chair's true peaks, tipping, freewheeling) "
+                        "instead of the text summary")
     p.add_argument("--mode", choices=[m.name.lower() for m in AssistMode],
                    help="assist mode at start (default: assist.default_mode; with --sim conventional, "
                         "one_hand for the one-hand scenario)")
@@ -82,20 +88,21 @@ def main(args: argparse.Namespace) -> int:
         cpu_affinity=() if params["realtime.cpu"] < 0 else (params["realtime.cpu"],),
         cpu_dma_latency_us=None if params["realtime.cpu_dma_latency_us"] < 0 else params["realtime.cpu_dma_latency_us"],
         gc_freeze=params["realtime.gc_freeze"])
-    sim = args.sim
-    if sim is not None and args.duration is not None:
-        from dataclasses import replace
+    if args.json and args.sim is None:
+        from hfmcd.errors import ParameterError
+        raise ParameterError("--json", True, "needs --sim (the summary of a simulated run)")
+    spec = None
+    if args.sim is not None:
+        from hfmcd.sim.scenario_file import resolve_scenario
 
-        from hfmcd.sim.scenarios import scenario
-
-        base = scenario(sim)
-        if args.duration > base.duration_s:
+        spec = resolve_scenario(args.sim)     # a bad file: ConfigError naming line and key, exit 78
+        if args.duration is not None and args.duration > spec.duration_s:
             # a longer run than the scenario: the rider's pattern carries on (hands off,
             # for standstill), so that a simulated chair can be commissioned at leisure
-            sim = replace(base, duration_s=args.duration)
+            spec = spec.with_duration(args.duration)
     opt = DaemonOptions(realtime=rt, sim_calibrated=not args.uncalibrated,
         params=params, bus=bus, record_dir=record_dir, duration_s=args.duration,
-        sim_scenario=sim, seed=args.seed, sim_realtime=args.realtime,
+        sim_scenario=spec, seed=args.seed, sim_realtime=args.realtime,
         mode=AssistMode[args.mode.upper()] if args.mode else None,
         # a simulated chair gets a control socket only when asked for one: the default
         # /run/hfmcd is the service's (RuntimeDirectory) and not writable from a login shell
@@ -103,5 +110,10 @@ def main(args: argparse.Namespace) -> int:
         etc_params=etc_params, state_dir=state_dir,
     )
     summary = run_daemon(opt)
-    print(summary.text(), file=sys.stdout)
+    if args.json:
+        from hfmcd.cli.run_json import run_json
+
+        print(json.dumps(run_json(summary, spec), allow_nan=False), file=sys.stdout)
+    else:
+        print(summary.text(), file=sys.stdout)
     return 0

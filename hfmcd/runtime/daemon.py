@@ -37,6 +37,7 @@ from hfmcd.record import Recorder, RecorderConfig, standard_metadata
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
+from hfmcd.sim.scenario_file import ScenarioSpec
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.truth import with_simulated_calibration
 from hfmcd.types import AssistMode, SafetyState
@@ -56,7 +57,8 @@ class DaemonOptions:
     bus: BusConfig = field(default_factory=BusConfig)
     record_dir: str | None = None
     duration_s: float | None = None
-    sim_scenario: str | Scenario | None = None    # a name, or a Scenario built by a test
+    # a shipped scenario's name or a scenario file's path, a ScenarioSpec, or a Scenario built by a test
+    sim_scenario: str | Scenario | ScenarioSpec | None = None
     seed: int | None = None
     mode: AssistMode | None = None
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
@@ -87,6 +89,11 @@ class RunSummary:
     final_state: str = ""
     shutdown_s: float = 0.0          # the controlled stop before DISABLED was sent
     shutdown_state: str = ""         # the safety state when DISABLED was sent
+    # every safety transition: {"t_s", "state", "reason", "code"} (code: the FaultCode's name)
+    transitions: list[dict] = field(default_factory=list)
+    # --sim: what really happened to the simulated chair (runtime.simworld.ChairTruth as a
+    # dict); empty on a real bus
+    truth: dict = field(default_factory=dict)
 
     def text(self) -> str:
         t = self.timing
@@ -178,6 +185,17 @@ class Session:
             # `hfmcd calibrate`
             opt = replace(opt, params=with_simulated_calibration(opt.params),
                           etc_params=with_simulated_calibration(opt.etc_params) if opt.etc_params else None)
+        scen = opt.sim_scenario
+        if isinstance(scen, str):
+            from hfmcd.sim.scenario_file import resolve_scenario
+            scen = resolve_scenario(scen)
+        if isinstance(scen, ScenarioSpec):
+            # the daemon's parameters the simulated chair implies (its encoder; a commissioned
+            # rider's model), on top of the configuration as if it had them
+            changes = scen.daemon_changes(opt.params)
+            if changes:
+                opt = replace(opt, params=opt.params.with_changes(changes),
+                              etc_params=opt.etc_params.with_changes(changes) if opt.etc_params else None)
         params = opt.params
         self.options = opt
         self.codec = codec = Codec.load()
@@ -187,11 +205,7 @@ class Session:
         self.config = cfg = core_config(params)
         core = build_core(cfg)
         warm_up(core)
-        sim = opt.sim_scenario is not None
-        scen = opt.sim_scenario
-        if isinstance(scen, str):
-            from hfmcd.sim.scenarios import scenario as get_scenario
-            scen = get_scenario(scen)
+        sim = scen is not None
         self.scenario_name = scen.name if scen is not None else None
         self.recorder = None
         self.chair = None
@@ -245,8 +259,11 @@ class Session:
         summary.peak_speed_m_s = max(summary.peak_speed_m_s, abs(e.velocity_m_s))
         summary.peak_pitch_rad = max(summary.peak_pitch_rad, e.pitch_rad)
         if out.safety.transition:
-            summary.safety_events.append(f"{out.tick * 1e-9 * self.period_ns:8.3f} s  "
-                                         f"{out.safety.state.name}: {out.safety.reason}")
+            t_s = out.tick * 1e-9 * self.period_ns
+            summary.safety_events.append(f"{t_s:8.3f} s  {out.safety.state.name}: {out.safety.reason}")
+            summary.transitions.append({"t_s": round(t_s, 6), "state": out.safety.state.name,
+                                        "reason": out.safety.reason,
+                                        "code": out.safety.fault_code.name})
         summary.distance_m += abs(e.velocity_m_s) * self.period_ns * 1e-9
         loop.sleep_to_next()
         return out
@@ -287,6 +304,7 @@ class Session:
             summary.timing = asdict(loop.timing.snapshot())
             summary.final_state = loop.safety_state.name
         if self.chair is not None:
+            summary.truth = asdict(self.chair.truth)
             self.chair.close()
             self.chair = None
         if self.port is not None:

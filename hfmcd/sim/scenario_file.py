@@ -291,12 +291,18 @@ class _Context:
     def __init__(self, origin: str, loader: Any) -> None:
         self.origin = origin
         self.loader = loader
-        self.problems: list[str] = []
+        self._found: list[tuple[int, str]] = []
 
     def problem(self, node: yaml.Node | None, path: str, message: str) -> None:
-        line = f":{node.start_mark.line + 1}" if node is not None and node.start_mark else ""
-        self.problems.append(f"{self.origin}{line}: {path}: {message}" if path
-                             else f"{self.origin}{line}: {message}")
+        n = node.start_mark.line + 1 if node is not None and node.start_mark else 0
+        line = f":{n}" if n else ""
+        self._found.append((n, f"{self.origin}{line}: {path}: {message}" if path
+                            else f"{self.origin}{line}: {message}"))
+
+    @property
+    def problems(self) -> list[str]:
+        """The problems found, in the order of their lines."""
+        return [text for _, text in sorted(self._found, key=lambda p: p[0])]
 
     def scalar(self, node: yaml.Node) -> Any:
         return self.loader.construct_object(node)
