@@ -5,8 +5,9 @@
     hfmcd sim --demo                  nodes + a small SYNC master on an in-process virtual
                                       bus, simulated clock; prints a traffic summary
 
-The plant (``--scenario``, issue 4) plugs in as another physical source; until it is wired
-in, the nodes take constant values (``--source constant``) or a CSV trace (``--trace``).
+With ``--scenario NAME|FILE.yaml`` the plant simulator is the physical source (each SYNC moves
+it one period on); otherwise the nodes take constant values (``--source constant``) or a CSV
+trace (``--trace``).
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--source", choices=("constant", "trace"), default="constant",
                    help="where physical values come from (default constant)")
     p.add_argument("--trace", metavar="CSV", help="trace file for --source trace (t_s + SensorValues columns)")
-    p.add_argument("--scenario", metavar="NAME", help="drive the nodes from the plant simulator (issue 4)")
+    p.add_argument("--scenario", metavar="NAME|FILE.yaml",
+                   help="drive the nodes from the plant simulator: a shipped scenario or a scenario file, "
+                        "whose faults are scheduled at chair time (docs/simulator.md)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C; demo: 3)")
     p.add_argument("--watchdog", type=float, default=0.1, metavar="S", help="motor command watchdog (default 0.1 s)")
     p.add_argument("--fault", action="append", default=[], metavar="NODE:KIND",
@@ -307,9 +310,9 @@ def run_scenario(args: argparse.Namespace) -> int:
 
     from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
     from hfmcd.runtime.simworld import SimulatedChair
-    from hfmcd.sim.scenarios import scenario as get_scenario
+    from hfmcd.sim.scenario_file import resolve_scenario
 
-    scen = get_scenario(args.scenario)
+    scen = resolve_scenario(args.scenario)      # a name or a scenario file (its faults too)
     rate = args.rate or 500.0
     config = BusConfig(interface=args.interface, channel=args.channel, bitrate=args.bitrate)
     if not 0.0 <= args.hold <= 600.0:

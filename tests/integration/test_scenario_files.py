@@ -1,0 +1,143 @@
+"""`hfmcd run --sim FILE.yaml --json`: scenario files through the daemon on the simulated chair.
+
+The CLI is called in-process (``hfmcd.cli.main.main``) and its one JSON object read back.
+Most runs are cut short with --duration where the point is the JSON's shape; the standstill
+runs whole.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from hfmcd.cli.main import EXIT_CONFIG, main
+from hfmcd.sim.scenario_file import shipped_names
+
+KEYS = {"scenario", "simulated_s", "transitions", "faults", "peak_speed_m_s", "peak_pitch_rad",
+        "tipped", "freewheel_on_slope_s", "distance_m", "final_state"}
+
+
+def run_json(capsys, *argv: str) -> dict:
+    rc = main(["run", "--no-record", "--json", *argv])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    return json.loads(out)          # one object and nothing else on stdout
+
+
+def check_shape(d: dict) -> None:
+    assert set(d) == KEYS
+    for t in d["transitions"]:
+        assert set(t) == {"t_s", "state", "reason", "code"}
+        assert isinstance(t["t_s"], float) and t["state"] and t["reason"] and t["code"]
+    assert [t["t_s"] for t in d["transitions"]] == sorted(t["t_s"] for t in d["transitions"])
+    for k in ("peak_speed_m_s", "peak_pitch_rad", "freewheel_on_slope_s", "distance_m"):
+        assert isinstance(d[k], float) and math.isfinite(d[k]), k
+    assert isinstance(d["tipped"], bool) and d["final_state"]
+
+
+@pytest.mark.parametrize("name", shipped_names())
+def test_json_of_every_shipped_scenario(capsys, name):
+    whole = name == "standstill"
+    d = run_json(capsys, "--sim", name, *(() if whole else ("--duration", "2.5")))
+    check_shape(d)
+    assert d["scenario"] == name and d["faults"] == []
+    # every shipped scenario arms at rest on level ground at 1.0 s (safety.startup_s)
+    assert d["transitions"][0]["state"] == "ACTIVE" and d["transitions"][0]["t_s"] == 1.0
+    # the run is the scenario's (or the cut), then the controlled stop of at most 5 s
+    end = 20.0 if whole else 2.5
+    assert end <= d["simulated_s"] <= end + 5.0 + 0.01
+    # the wheelie's rider lifts the casters to the balance point by 2.5 s and overshoots it
+    # (0.208 rad against φ0 = 0.1998 rad): past φ0 counts as tipped, the edge of falling back
+    assert d["tipped"] == (name == "wheelie"), d["peak_pitch_rad"]
+    assert d["freewheel_on_slope_s"] == 0.0
+    if whole:
+        # seated hands off for 20 s: the chair stays put (the encoder's and observer's noise
+        # move nothing; 2 cm is the creep a 0.01 m/s speed bound allows over 2 s)
+        assert d["peak_speed_m_s"] < 0.01 and d["distance_m"] < 0.02
+        assert [t["state"] for t in d["transitions"]] == ["ACTIVE", "SAFE_STOP", "STANDBY"]
+        assert d["final_state"] == "STANDBY"
+
+
+FAULTY = """\
+name: rim-drop
+duration_s: 4
+seed: 3
+course: [{length_m: 50}]
+rider: {hands: none}
+faults:
+  - {at_s: 2.0, node: RIM_L, kind: silent, duration_s: 0.5}
+  - {at_s: 3.0, node: IMU, kind: corrupt_crc}
+"""
+
+
+def test_scheduled_faults_start_at_chair_time_and_their_detection_is_reported(capsys, tmp_path):
+    path = tmp_path / "rim-drop.yaml"
+    path.write_text(FAULTY)
+    d = run_json(capsys, "--sim", str(path))
+    check_shape(d)
+    silent, crc = d["faults"]
+    assert (silent["at_s"], silent["until_s"], silent["node"], silent["kind"]) == (
+        2.0, 2.5, "RIM_L", "silent")
+    assert (crc["at_s"], crc["until_s"]) == (3.0, None)
+    # a node gone quiet is stale on its 3rd missing period (6 ms, docs/safety.md), plus one
+    # period (2 ms) between the chair's time and the daemon's tick: not before the fault
+    # (it began at chair time 2.0 s, not at start-up) and by 2.008 s
+    assert 2.0 < silent["detected_s"] <= 2.008 + 1e-9, d["transitions"]
+    assert silent["code"] == "STALE_RIM_L" and "RIM_L" in silent["reason"]
+    # the IMU's bad CRCs begin while the chair is stopped (STANDBY until 1 s all clear after
+    # the rim came back at 2.5 s): no transition follows, and the report says so
+    assert (crc["detected_s"], crc["reason"], crc["code"]) == (None, None, None)
+    assert d["final_state"] == "STANDBY"
+    # nothing tripped before the first fault
+    assert [t["state"] for t in d["transitions"] if t["t_s"] < 2.0] == ["ACTIVE"]
+
+
+ROLL = """\
+duration_s: 9
+course:
+  - {length_m: 0.6}
+  - {length_m: 60, slope_rad: -0.05}
+rider:
+  patterns:
+    - {kind: push, peak_nm: 15, start_s: 1.5, stop_s: 3.5, cruise_m_s: 0.5}
+"""
+
+
+def test_freewheeling_on_a_slope_is_counted_only_with_the_motors_disabled(capsys, tmp_path):
+    path = tmp_path / "roll.yaml"
+    path.write_text(ROLL)
+    off = run_json(capsys, "--sim", str(path), "--mode", "off")
+    # assist off: the chair rolls over the crest hands off and down the 1:20 ramp with
+    # both motors DISABLED: most of the run after the crest (≈ 4.7 s) counts
+    assert off["freewheel_on_slope_s"] > 2.0, off
+    on = run_json(capsys, "--sim", str(path))
+    # assisted, the motors are in TORQUE the whole way down: none counts
+    assert on["freewheel_on_slope_s"] == 0.0 and on["distance_m"] > 1.0, on
+
+
+def test_a_long_rider_and_commissioned_chair_run(capsys, tmp_path):
+    path = tmp_path / "heavy.yaml"
+    path.write_text("duration_s: 3\ncourse: [{length_m: 50}]\n"
+                    "rider: {mass_kg: 120, hands: both, peak_nm: 15, cruise_m_s: 0.9}\n"
+                    "chair: {encoder_counts_per_rev: 256}\ncommissioned: true\n")
+    d = run_json(capsys, "--sim", str(path))
+    check_shape(d)
+    assert d["scenario"] == "heavy" and d["distance_m"] > 0.1
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("duration_s: 10\ncourse: [{length_m: 10}]\nrider:\n  hands: both\n  mass_kg: 400\n",
+     ":5: rider.mass_kg: 400 out of range [30, 200] kg"),
+    ("duration_s: 10\ncourse: [{length_m: 10}]\nrider: {}\nfaults:\n"
+     "  - {at_s: 1, node: IMU, kind: melt}\n", ":5: faults[0].kind: 'melt' must be one of"),
+    ("duration_s: 10\ncourse: [{length_m: 10}]\nrider: {}\nwind: 3\n", ":4: wind: unknown key"),
+])
+def test_a_bad_file_exits_78_naming_the_line_and_the_key(capsys, tmp_path, text, expected):
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    rc = main(["run", "--no-record", "--json", "--sim", str(path)])
+    out, err = capsys.readouterr()
+    assert rc == EXIT_CONFIG and out == ""
+    assert f"{path}{expected}" in err, err
