@@ -6,7 +6,8 @@ Keys (SI units; docs/simulator.md, "hfmcd run --sim --json"):
 - ``transitions``: every safety transition, ``{t_s, state, reason, code}`` (daemon time);
 - ``faults``: each scheduled fault of the scenario with ``at_s`` (chair time), ``until_s``
   (null: to the end), ``node``, ``kind``, and the first safety transition at or after
-  ``at_s``: ``detected_s`` and its ``reason`` and ``code`` (null when none followed);
+  ``at_s``: ``detected_s`` and its ``reason`` and ``code`` (null when none followed before
+  the controlled stop that ends the run);
 - the simulated chair's truth (hfmcd.runtime.simworld.ChairTruth): ``peak_speed_m_s``,
   ``peak_pitch_rad``, ``tipped``, ``freewheel_on_slope_s``, ``distance_m``.
 """
@@ -20,11 +21,13 @@ from hfmcd.runtime.daemon import RunSummary
 from hfmcd.sim.scenario_file import ScenarioSpec
 
 
-def fault_report(spec: ScenarioSpec | None, transitions: list[dict]) -> list[dict[str, Any]]:
-    """Each scheduled fault with the first safety transition at or after its start."""
+def fault_report(spec: ScenarioSpec | None, transitions: list[dict],
+                 run_end_s: float = math.inf) -> list[dict[str, Any]]:
+    """Each scheduled fault with the first safety transition at or after its start and
+    before ``run_end_s`` (daemon time; the controlled stop that ends a run detects nothing)."""
     out = []
     for f in spec.faults if spec is not None else ():
-        after = next((t for t in transitions if t["t_s"] >= f.at_s), None)
+        after = next((t for t in transitions if f.at_s <= t["t_s"] < run_end_s - 1e-9), None)
         out.append({"at_s": f.at_s, "until_s": f.until_s if math.isfinite(f.until_s) else None,
                     "node": f.node, "kind": f.kind,
                     "detected_s": None if after is None else after["t_s"],
@@ -40,7 +43,7 @@ def run_json(summary: RunSummary, spec: ScenarioSpec | None) -> dict[str, Any]:
         "scenario": spec.name if spec is not None else None,
         "simulated_s": round(summary.simulated_s, 6),
         "transitions": summary.transitions,
-        "faults": fault_report(spec, summary.transitions),
+        "faults": fault_report(spec, summary.transitions, summary.simulated_s - summary.shutdown_s),
         "peak_speed_m_s": truth.get("peak_speed_m_s"),
         "peak_pitch_rad": truth.get("peak_pitch_rad"),
         "tipped": truth.get("tipped"),

@@ -122,7 +122,7 @@ def apply_faults(nodes: SimulatedChairNodes, specs: Sequence[str], bitrate: int)
         elif kind == "counter_jump":
             node.inject(counter_jump=5)
         elif kind == "wrong_dlc":
-            node.inject(wrong_dlc=8 if name == "IMU" else 2)
+            node.inject(wrong_dlc=2)     # shorter than every message a node sends (IMU_Data: 8)
         else:
             node.inject(**{kind: True})
 

@@ -380,43 +380,44 @@ def _fault(ctx: Reader, node: yaml.Node, path: str) -> FaultSpec | None:
     return FaultSpec(at, name, kind, end, line=node.start_mark.line + 1, **extra)
 
 
-_Handler = Callable[[Reader, Fields, str, str], "tuple[dict[str, Any], tuple[str, ...]] | None"]
+# A kind's handler reads its own keys: (FaultSpec fields, the keys it took), None when wrong.
+_Result = "tuple[dict[str, Any], tuple[str, ...]] | None"
+_Handler = Callable[[Reader, Fields, str, str], _Result]
 
 
-def _injection(ctx: Reader, m: Fields, path: str, changes: dict[str, Any],
-               keys: tuple[str, ...]) -> tuple[dict[str, Any], tuple[str, ...]]:
-    """FaultInjection fields (checked here within FaultInjection's own ranges)."""
+def _injection(changes: dict[str, Any], keys: tuple[str, ...]) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """FaultInjection fields for a node-level kind (values within FaultInjection's ranges)."""
     return {"injection": changes}, keys
 
 
 def _flag(field_name: str) -> _Handler:
-    def handler(ctx: Reader, m: Fields, path: str, node: str):
-        return _injection(ctx, m, path, {field_name: True}, ())
+    def handler(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
+        return _injection({field_name: True}, ())
     return handler
 
 
-def _counter_jump(ctx: Reader, m: Fields, path: str, node: str):
+def _counter_jump(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
     frames = m.value("frames", int, 5, lo=1, hi=14, unit="frames")
-    return None if frames is None else _injection(ctx, m, path, {"counter_jump": frames}, ("frames",))
+    return None if frames is None else _injection({"counter_jump": frames}, ("frames",))
 
 
-def _wrong_dlc(ctx: Reader, m: Fields, path: str, node: str):
-    # the defaults of `hfmcd sim --fault NODE:wrong_dlc`: a length the node's messages lack
-    dlc = m.value("dlc", int, 8 if node == "IMU" else 2, lo=0, hi=8, unit="bytes")
-    return None if dlc is None else _injection(ctx, m, path, {"wrong_dlc": dlc}, ("dlc",))
+def _wrong_dlc(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
+    # default 2: shorter than every message the nodes send (5 to 8 bytes, the DBC)
+    dlc = m.value("dlc", int, 2, lo=0, hi=8, unit="bytes")
+    return None if dlc is None else _injection({"wrong_dlc": dlc}, ("dlc",))
 
 
-def _babble(ctx: Reader, m: Fields, path: str, node: str):
+def _babble(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
     rate = m.value("rate_hz", float, None, lo=1.0, hi=1e6, unit="Hz")
     arb = m.value("id", int, None, lo=0, hi=0x7FF)
     if (m.has("rate_hz") and rate is None) or (m.has("id") and arb is None):
         return None
-    return _injection(ctx, m, path, {"babble_rate_hz": rate, "babble_id": arb}, ("rate_hz", "id"))
+    return _injection({"babble_rate_hz": rate, "babble_id": arb}, ("rate_hz", "id"))
 
 
 def _per_field(table: str, lo: float | None) -> _Handler:
     """bias / noise: values keyed by the node's sample fields (SI units)."""
-    def handler(ctx: Reader, m: Fields, path: str, node: str):
+    def handler(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
         names = VALUE_FIELDS[node]
         values = {}
         for name in names:
@@ -430,11 +431,11 @@ def _per_field(table: str, lo: float | None) -> _Handler:
             ctx.problem(m.where, path, f"no sample field of {node} given "
                                        f"(one or more of {', '.join(names)})")
             return None
-        return _injection(ctx, m, path, {table: values}, names)
+        return _injection({table: values}, names)
     return handler
 
 
-def _gyro_impulse(ctx: Reader, m: Fields, path: str, node: str):
+def _gyro_impulse(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
     if node != "IMU":
         ctx.problem(m.key_node("node"), join(path, "node"), "gyro_impulse is a fault of the IMU")
         return None
@@ -442,7 +443,7 @@ def _gyro_impulse(ctx: Reader, m: Fields, path: str, node: str):
     return None if rate is None else ({"gyro_rate_rad_s": rate}, ("rate_rad_s",))
 
 
-def _motor_fault(ctx: Reader, m: Fields, path: str, node: str):
+def _motor_fault(ctx: Reader, m: Fields, path: str, node: str) -> _Result:
     if not node.startswith("MOTOR_"):
         ctx.problem(m.key_node("node"), join(path, "node"), "motor_fault is a fault of MOTOR_L or MOTOR_R")
         return None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import SimpleNamespace
 
 import pytest
 
@@ -94,6 +95,34 @@ def test_scheduled_faults_start_at_chair_time_and_their_detection_is_reported(ca
     assert [t["state"] for t in d["transitions"] if t["t_s"] < 2.0] == ["ACTIVE"]
 
 
+KIND_FILE = """\
+duration_s: 3
+course: [{length_m: 50}]
+rider: {hands: both, peak_nm: 12, cruise_m_s: 0.8}
+faults:
+  - {at_s: 2.0, node: %s, kind: %s}
+"""
+
+
+@pytest.mark.parametrize("node, kind, code", [
+    ("IMU", "wrong_dlc", "STALE_IMU"),                  # default 2 bytes: every frame refused
+    ("IMU", "babble", "REJECTED_IMU"),                  # the flood's copies repeat counters
+    ("MOTOR_L", "motor_fault, bits: hardware", "MOTOR_L_FAULT"),
+    ("MOTOR_R", "stuck", None),                         # valid frames: the daemon cannot tell
+])
+def test_fault_kinds_reach_the_daemon_at_chair_time(capsys, tmp_path, node, kind, code):
+    path = tmp_path / "kind.yaml"
+    path.write_text(KIND_FILE % (node, kind))
+    (f,) = run_json(capsys, "--sim", str(path))["faults"]
+    assert f["code"] == code, f
+    if code is None:
+        # the end of the run (3.0 s, its controlled stop) is not a detection
+        assert f["detected_s"] is None and f["reason"] is None
+    else:
+        # the 3rd missing period (6 ms) at the latest, never before the fault's chair time
+        assert 2.0 < f["detected_s"] <= 2.008 + 1e-9, f
+
+
 ROLL = """\
 duration_s: 9
 course:
@@ -141,3 +170,73 @@ def test_a_bad_file_exits_78_naming_the_line_and_the_key(capsys, tmp_path, text,
     out, err = capsys.readouterr()
     assert rc == EXIT_CONFIG and out == ""
     assert f"{path}{expected}" in err, err
+
+
+def test_the_chair_and_the_daemon_take_the_files_rider_encoder_and_commissioning(tmp_path):
+    from hfmcd.params.tunables import TUNABLES
+    from hfmcd.runtime.daemon import DaemonOptions, Session
+    from hfmcd.sim.plant import PlantParameters
+
+    path = tmp_path / "heavy.yaml"
+    text = ("duration_s: 3\ncourse: [{length_m: 50}]\nrider: {mass_kg: 120, hands: none}\n"
+            "chair: {encoder_counts_per_rev: 256}\ncommissioned: true\n")
+    path.write_text(text)
+    truth = PlantParameters().for_rider(120.0)
+    session = Session(DaemonOptions(params=TUNABLES.defaults(), sim_scenario=str(path)))
+    try:
+        chair, daemon = session.chair.sim, session.config.chair
+        assert chair.plant_params == truth
+        assert chair.sensor_params.encoder_counts_per_rev == 256 == daemon.encoder_counts_per_rev
+        assert daemon.J_theta == truth.J_theta and daemon.phi0_rad == truth.phi0_rad
+        assert session.options.etc_params is None       # none given: nothing to change there
+    finally:
+        session.close()
+    path.write_text(text.replace("commissioned: true", "commissioned: false"))
+    session = Session(DaemonOptions(params=TUNABLES.defaults(), sim_scenario=str(path)))
+    try:
+        # uncommissioned: the daemon keeps its defaults (the 70 kg rider's model)
+        assert session.config.chair.J_theta == TUNABLES.defaults()["chair.J_theta"] != truth.J_theta
+        assert session.config.chair.encoder_counts_per_rev == 256
+    finally:
+        session.close()
+
+
+def test_the_schedule_merges_the_faults_of_a_node_and_ends_each_on_time():
+    from hfmcd.runtime.simworld import FaultSchedule
+    from hfmcd.sim.nodes import NO_FAULTS, SimulatedChairNodes
+    from hfmcd.sim.scenario_file import parse_scenario
+    from hfmcd.sim.sources import ConstantSource
+
+    spec = parse_scenario("""\
+duration_s: 10
+course: [{length_m: 50}]
+rider: {hands: none}
+faults:
+  - {at_s: 1, node: RIM_L, kind: bias, torque_nm: 40, until_s: 3}
+  - {at_s: 2, node: RIM_L, kind: bias, torque_nm: 5, duration_s: 2}
+  - {at_s: 2.5, node: RIM_L, kind: silent, duration_s: 0.1}
+  - {at_s: 1, node: MOTOR_R, kind: motor_fault, bits: hardware, until_s: 2}
+  - {at_s: 1, node: IMU, kind: babble}
+""")
+    nodes = SimulatedChairNodes.create(ConstantSource())
+    source = SimpleNamespace(fault_bits=[0, 0])         # the plant source's motor fault bits
+    schedule = FaultSchedule(spec.node_faults(), nodes, source, bitrate=1_000_000)
+    rim = nodes["RIM_L"]
+
+    def at(t):
+        schedule.apply(t)
+        return rim.faults
+
+    assert at(0.5) == NO_FAULTS and source.fault_bits == [0, 0]
+    assert dict(at(1.0).bias) == {"torque_nm": 40.0}
+    assert source.fault_bits == [0, 32]                 # MotorFault.HARDWARE on the right
+    assert nodes["IMU"].faults.babble_rate_hz == pytest.approx(1e6 / (47 + 64))   # line rate
+    assert dict(at(2.0).bias) == {"torque_nm": 45.0}    # both in force: added
+    assert source.fault_bits == [0, 0]                  # until_s 2: ended
+    f = at(2.55)
+    assert f.silent and dict(f.bias) == {"torque_nm": 45.0}
+    f = at(2.7)
+    assert not f.silent and dict(f.bias) == {"torque_nm": 45.0}    # the others stay
+    assert dict(at(3.5).bias) == {"torque_nm": 5.0}
+    assert at(4.0) == NO_FAULTS
+    assert nodes["IMU"].faults.babble_rate_hz > 0.0     # to the end
