@@ -22,6 +22,7 @@ and the daemon ``spec.daemon_changes()``. Reading the YAML with lines is
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import fields
@@ -77,8 +78,10 @@ def shipped_names() -> list[str]:
     return sorted(e.name[:-len(SUFFIX)] for e in folder.iterdir() if e.name.endswith(SUFFIX))
 
 
+@functools.cache
 def shipped_scenario(name: str) -> ScenarioSpec:
-    """The spec of a shipped scenario; ParameterError listing the names when unknown."""
+    """The spec of a shipped scenario (read once); ParameterError listing the names when
+    unknown."""
     names = shipped_names()
     if name not in names:
         raise ParameterError("scenario", name, f"must be one of {names} or a scenario file (.yaml)")
@@ -88,10 +91,13 @@ def shipped_scenario(name: str) -> ScenarioSpec:
 
 
 def resolve_scenario(name_or_path: str | Path) -> ScenarioSpec:
-    """A shipped scenario by name, or a file by its path (anything ending in .yaml/.yml or
-    naming an existing file)."""
+    """A scenario file by its path (ending in .yaml or .yml, or with a directory in it), else
+    a shipped scenario by name, else a file of that name; ParameterError listing the
+    shipped names when there is neither."""
     text = str(name_or_path)
-    if text.endswith((".yaml", ".yml")) or Path(text).is_file():
+    if isinstance(name_or_path, Path) or text.endswith((".yaml", ".yml")) or "/" in text:
+        return load_scenario(text)
+    if text not in shipped_names() and Path(text).is_file():
         return load_scenario(text)
     return shipped_scenario(text)
 

@@ -118,10 +118,12 @@ class ScenarioSpec:
 
     @property
     def name(self) -> str:
+        """The scenario's name."""
         return self.scenario.name
 
     @property
     def duration_s(self) -> float:
+        """The scenario's chair time, s."""
         return self.scenario.duration_s
 
     def with_duration(self, duration_s: float) -> ScenarioSpec:

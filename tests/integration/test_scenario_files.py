@@ -41,13 +41,15 @@ def check_shape(d: dict) -> None:
 @pytest.mark.parametrize("name", shipped_names())
 def test_json_of_every_shipped_scenario(capsys, name):
     whole = name == "standstill"
-    d = run_json(capsys, "--sim", name, *(() if whole else ("--duration", "2.5")))
+    # cut after the start (the wheelie: after its lift to the balance point, 2.0-2.5 s)
+    cut = 2.6 if name == "wheelie" else 2.0
+    d = run_json(capsys, "--sim", name, *(() if whole else ("--duration", str(cut))))
     check_shape(d)
     assert d["scenario"] == name and d["faults"] == []
     # every shipped scenario arms at rest on level ground at 1.0 s (safety.startup_s)
     assert d["transitions"][0]["state"] == "ACTIVE" and d["transitions"][0]["t_s"] == 1.0
     # the run is the scenario's (or the cut), then the controlled stop of at most 5 s
-    end = 20.0 if whole else 2.5
+    end = 20.0 if whole else cut
     assert end <= d["simulated_s"] <= end + 5.0 + 0.01
     # the wheelie's rider lifts the casters to the balance point by 2.5 s and overshoots it
     # (0.208 rad against φ0 = 0.1998 rad): past φ0 counts as tipped, the edge of falling back

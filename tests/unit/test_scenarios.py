@@ -480,12 +480,17 @@ def test_the_fault_tables_match_the_simulated_nodes():
     assert sf.MOTOR_FAULT_BITS == {f.name.lower(): int(f) for f in MotorFault}
 
 
-def test_a_file_is_named_after_itself_and_missing_files_are_refused(tmp_path):
+def test_a_file_is_named_after_itself_and_missing_files_are_refused(tmp_path, monkeypatch):
     path = tmp_path / "my-ramp.yaml"
     path.write_text(BASE + "rider: {}\n")
     assert load_scenario(path).name == "my-ramp"
     assert resolve_scenario(str(path)).name == "my-ramp"
-    assert resolve_scenario("uphill").scenario is not None
+    # a shipped name is the shipped scenario, even beside a file of that name
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "uphill").write_text(BASE + "rider: {}\n")
+    (tmp_path / "mine").write_text(BASE + "rider: {}\n")
+    assert resolve_scenario("uphill").scenario is SCENARIOS["uphill"]
+    assert resolve_scenario("mine").name == "mine"
     with pytest.raises(ScenarioFileError, match="cannot read"):
         load_scenario(tmp_path / "none.yaml")
     with pytest.raises(ParameterError, match="standstill"):
