@@ -18,7 +18,7 @@ import math
 from typing import Any
 
 from hfmcd.runtime.daemon import RunSummary
-from hfmcd.sim.scenario_file import ScenarioSpec
+from hfmcd.sim.scenario_spec import ScenarioSpec
 
 
 def fault_report(spec: ScenarioSpec | None, transitions: list[dict],

@@ -37,7 +37,7 @@ from hfmcd.record import Recorder, RecorderConfig, standard_metadata
 from hfmcd.runtime.clock import MonotonicClock, SimulatedClock
 from hfmcd.runtime.loop import ControlLoop
 from hfmcd.runtime.realtime import RealtimeConfig, apply_realtime
-from hfmcd.sim.scenario_file import ScenarioSpec
+from hfmcd.sim.scenario_spec import ScenarioSpec
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.truth import with_simulated_calibration
 from hfmcd.types import AssistMode, SafetyState

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from hfmcd.bus import BusConfig, CanPort, line_rate_hz, open_bus
 from hfmcd.sim.nodes import NO_FAULTS, SimulatedChairNodes
 from hfmcd.sim.plant import PitchContact, chair_slopes
-from hfmcd.sim.scenario_file import FaultSpec, ScenarioSpec
+from hfmcd.sim.scenario_spec import FaultSpec, ScenarioSpec
 from hfmcd.sim.scenarios import Scenario
 from hfmcd.sim.simulation import ChairSimulation
 from hfmcd.sim.sources import SensorValues
