@@ -158,7 +158,7 @@ def _spec(ctx: Reader, root: yaml.Node | None, default_name: str) -> ScenarioSpe
     top.finish(_TOP_KEYS)
     if ctx.problems or None in (name, duration, course, rider):
         return None
-    scen = ctx.build(root, "", lambda: Scenario(
+    scen = ctx.build(top, "", lambda: Scenario(
         name, duration, course, rider, seed=seed, initial_speed_m_s=speed, initial_charge=charge,
         initial_motor_temp_c=temp, description=description))
     if scen is None:
@@ -192,12 +192,21 @@ def _course(ctx: Reader, node: yaml.Node | None, top: Fields) -> Any:
                 kw[attr] = v
         m.finish(_SEGMENT_KEYS)
         if "length_m" in kw:
-            segments.append((snode, ctx.build(m, path, lambda kw=kw: Segment(**kw),
-                                              {a: k for k, a in _SEGMENT_KEYS.items()})))
+            segments.append((m, ctx.build(m, path, lambda kw=kw: Segment(**kw),
+                                          {a: k for k, a in _SEGMENT_KEYS.items()})))
     if not segments or any(s is None for _, s in segments):
         return None
     built = tuple(s for _, s in segments)
-    return ctx.build(node, "course", lambda: Course(built))
+    try:
+        return Course(built)
+    except ParameterError as exc:
+        # a segment too short for the transitions around it: said at that segment
+        at = next((i for i, g in enumerate(built) if exc.name == "length_m"
+                   and g.length_m == exc.value and 0 < i < len(built) - 1), None)
+        where = node if at is None else segments[at][0].items["length_m"][1]
+        ctx.problem(where, "course" if at is None else f"course[{at}].length_m",
+                    f"{exc.value!r} {exc.allowed}")
+        return None
 
 
 # -- rider ---------------------------------------------------------------------------------
@@ -273,17 +282,15 @@ def _fields(ctx: Reader, m: Fields, cls: type, skip: tuple[str, ...] = ()) -> di
     return kw if ok else None
 
 
-def _pattern(ctx: Reader, node: yaml.Node, path: str, extra: tuple[str, ...] = ()
-             ) -> tuple[Fields | None, RiderPattern | None]:
-    """One ``{kind: ..., fields}`` pattern; ``extra`` keys are left to the caller."""
+def _pattern(ctx: Reader, node: yaml.Node, path: str) -> RiderPattern | None:
+    """One ``{kind: ..., fields}`` pattern."""
     m = mapping(ctx, node, path)
-    if m is None:
-        return None, None
-    return m, _pattern_of(ctx, m, path, extra)
+    return None if m is None else _pattern_of(ctx, m, path)
 
 
 def _pattern_of(ctx: Reader, m: Fields, path: str, extra: tuple[str, ...] = ()
                 ) -> RiderPattern | None:
+    """The pattern of ``m``'s kind and fields; ``extra`` keys are the caller's (taken)."""
     kind = m.value("kind", str, choices=tuple(PATTERN_KINDS))
     if kind is None:
         m.skip_rest()            # the fields cannot be checked without the kind
@@ -298,7 +305,7 @@ def _pattern_of(ctx: Reader, m: Fields, path: str, extra: tuple[str, ...] = ()
 
 def _overlay(ctx: Reader, node: yaml.Node | None, path: str) -> RiderPattern | None:
     """A list of patterns at once: one pattern as itself, several as an Overlay."""
-    built = [_pattern(ctx, p, f"{path}[{i}]")[1] for i, p in enumerate(sequence(ctx, node, path))]
+    built = [_pattern(ctx, p, f"{path}[{i}]") for i, p in enumerate(sequence(ctx, node, path))]
     if not built or any(p is None for p in built):
         return None
     return built[0] if len(built) == 1 else Overlay(tuple(built))

@@ -441,6 +441,8 @@ BASE = "duration_s: 10\ncourse: [{length_m: 10}]\n"
      "scenario.yaml:3: rider.patterns[0].kind: 'moonwalk' must be one of push, one_hand"),
     ("duration_s: 10\ncourse:\n  - {length_m: 10, slope_rad: 0.5}\nrider: {}\n",
      "scenario.yaml:3: course[0].slope_rad: 0.5 must be in [-0.35, 0.35] rad"),
+    ("duration_s: 10\ncourse:\n  - {length_m: 2}\n  - {length_m: 0.1}\n  - {length_m: 3}\nrider: {}\n",
+     "scenario.yaml:4: course[1].length_m: 0.1 must be >= transition_m = 0.5 m"),
     ("duration_s: 1e3\ncourse: [{length_m: 10}]\nrider: {}\n",
      "scenario.yaml:1: duration_s: '1e3' must be a number (YAML reads an exponent"),
     (BASE + "rider: {}\nfaults:\n  - {at_s: 1, node: RIM_X, kind: silent}\n",
