@@ -48,7 +48,8 @@ def test_json_of_every_shipped_scenario(capsys, name):
     assert d["scenario"] == name and d["faults"] == []
     # every shipped scenario arms at rest on level ground at 1.0 s (safety.startup_s)
     assert d["transitions"][0]["state"] == "ACTIVE" and d["transitions"][0]["t_s"] == 1.0
-    # the run is the scenario's (or the cut), then the controlled stop of at most 5 s
+    # the run is the scenario's (or the cut), then the controlled stop of at most 5 s and
+    # the period that sends DISABLED (2 ms; 0.01 s allows five)
     end = 20.0 if whole else cut
     assert end <= d["simulated_s"] <= end + 5.0 + 0.01
     # the wheelie's rider lifts the casters to the balance point by 2.5 s and overshoots it
@@ -56,8 +57,9 @@ def test_json_of_every_shipped_scenario(capsys, name):
     assert d["tipped"] == (name == "wheelie"), d["peak_pitch_rad"]
     assert d["freewheel_on_slope_s"] == 0.0
     if whole:
-        # seated hands off for 20 s: the chair stays put (the encoder's and observer's noise
-        # move nothing; 2 cm is the creep a 0.01 m/s speed bound allows over 2 s)
+        # seated hands off for 20 s, assisted: the chair stands (seeded run: the assist's
+        # response to the sensors' noise moves it 1.7 mm/s at most, 1.6 cm in all); a
+        # standing chair's bounds: under 1 cm/s, under 2 cm
         assert d["peak_speed_m_s"] < 0.01 and d["distance_m"] < 0.02
         assert [t["state"] for t in d["transitions"]] == ["ACTIVE", "SAFE_STOP", "STANDBY"]
         assert d["final_state"] == "STANDBY"
@@ -140,12 +142,15 @@ def test_freewheeling_on_a_slope_is_counted_only_with_the_motors_disabled(capsys
     path = tmp_path / "roll.yaml"
     path.write_text(ROLL)
     off = run_json(capsys, "--sim", str(path), "--mode", "off")
-    # assist off: the chair rolls over the crest hands off and down the 1:20 ramp with
-    # both motors DISABLED: most of the run after the crest (≈ 4.7 s) counts
-    assert off["freewheel_on_slope_s"] > 2.0, off
+    # assist off: both motors DISABLED throughout; the two strokes roll the chair over the
+    # crest (≈ 4.5 s) and down the 1:20 ramp to the end (9 s): 4.53 s measured. Not the
+    # level before the crest (rolling from 1.5 s: > 5 s would count it), and all the way
+    # down (> 4 s)
+    assert 4.0 < off["freewheel_on_slope_s"] < 5.0, off
     on = run_json(capsys, "--sim", str(path))
-    # assisted, the motors are in TORQUE the whole way down: none counts
-    assert on["freewheel_on_slope_s"] == 0.0 and on["distance_m"] > 1.0, on
+    # assisted, the motors are in TORQUE the whole way down, then DAMPING in the controlled
+    # stop: held all along, none counts (the chair went further: 6.3 m against 3.8 m)
+    assert on["freewheel_on_slope_s"] == 0.0 and on["distance_m"] > off["distance_m"], on
 
 
 def test_a_long_rider_and_commissioned_chair_run(capsys, tmp_path):
