@@ -245,12 +245,10 @@ class Core:
         self.unwrap = EncoderUnwrapper(max_step_counts=max(
             1.0, MAX_WHEEL_RATE_RAD_S * c.dt * chair.encoder_counts_per_rev / (2.0 * math.pi)))
         J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
-        # appendix B's observer poles, slowed at low loop rates so that |p|·dt stays
-        # within the discretisation bound (0.45 < 0.5, see hfmcd.control.discrete)
-        slow = min(1.0, 0.45 / (40.0 * c.dt))
+        # appendix B's observer poles follow the encoder's resolution (and are slowed at
+        # low loop rates): speed_observer.resolution_poles, the config's default
         spd = c.speed_observer or SpeedObserverConfig(
-            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt,
-            poles_rad_s=(-20.0 * slow, -30.0 * slow, -40.0 * slow))
+            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt)
         with _block("speed observer (appendix B)"):
             self.speed = _make(InstantaneousSpeedObserver, spd)
         with _block("gyro bias estimator"):

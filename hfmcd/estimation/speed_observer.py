@@ -41,6 +41,21 @@ both. With ``latched_error=False`` the observer is the conventional switch of (B
 L places the eigenvalues of M = (I − L C_d) A_d at exp(s_i T) for the continuous poles
 s_i of the config (scipy.signal.place_poles on the pair (A_dᵀ, (C_d A_d)ᵀ)).
 
+Poles and encoder resolution (:func:`resolution_poles`, the default). Appendix B's
+observer measures the angle only at a count, so its error has two parts that pull the
+poles apart: the quantisation of the angle (q = 2π/N) reaches ω̂ with a gain that grows
+with the bandwidth |s|, and what the model does not know (the rider's and the road's
+unmodelled torque, taken up by d̂) reaches it with a gain that falls as 1/|s|. Their sum
+is smallest at |s| ∝ √(1/q) ∝ √N, so the poles follow the square root of the counts per
+revolution: s = (−10, −15, −20) rad/s · min(1, √(N/800)). Measured on the closed-loop
+low-speed run of bench/accuracy.py (0.05–0.3 m/s), the latched observer then beats the
+conventional switch (B.3) with the same poles at every resolution from 64 to 4096
+counts/rev (docs/estimation.md); at 64 counts/rev the appendix's fixed (−20, −30, −40)
+gave no better than the switch (both ≈ 0.25 m/s RMS: one count per 0.6 s at 5 cm/s,
+ten time constants of the fastest pole without a measurement). The appendix schedules
+nothing on speed (the variable gain it sets aside is the conventional observer's of
+[30]; the latch replaces it), so neither does this: one L per resolution.
+
 Missing samples. Appendix B's observer sees the encoder every period; a count that is
 not read at all is not the latch's case (B.6)–(B.8), where the count is read and only has
 not changed, so condition 2 still bounds x⁻ to one count. Without a reading the step
@@ -78,21 +93,47 @@ from hfmcd.estimation._common import check_dt, check_nonnegative, check_pole_dt,
 from hfmcd.types import require_positive
 
 
+#: Fastest pole of :func:`resolution_poles` at and above :data:`RESOLUTION_KNEE_CPR`, rad/s.
+FASTEST_POLE_RAD_S = 20.0
+#: Counts per revolution from which the poles no longer speed up (√N law below it).
+RESOLUTION_KNEE_CPR = 800
+_POLE_RATIOS = (0.5, 0.75, 1.0)        # s_1 : s_2 : s_3, distinct as place_poles needs
+#: |s| dt held to this (< 0.5, the discretisation bound of hfmcd.control.discrete).
+_POLE_DT_BOUND = 0.45
+
+
+def resolution_poles(counts_per_rev: int, dt: float) -> tuple[float, float, float]:
+    """Appendix B's observer poles for an encoder of ``counts_per_rev`` at period ``dt`` (s).
+
+    (−10, −15, −20) rad/s · min(1, √(counts_per_rev/800)): the √N law of the module
+    docstring, no faster than 20 rad/s; slowed further at low loop rates so that
+    |s| dt stays within 0.45. Returns three negative reals, rad/s.
+    """
+    if not (isinstance(counts_per_rev, numbers.Integral) and not isinstance(counts_per_rev, bool)
+            and counts_per_rev >= 1):
+        raise ParameterError("counts_per_rev", counts_per_rev, "must be an int >= 1")
+    check_dt(dt)
+    fastest = FASTEST_POLE_RAD_S * min(1.0, math.sqrt(counts_per_rev / RESOLUTION_KNEE_CPR))
+    fastest = min(fastest, _POLE_DT_BOUND / dt)
+    return tuple(-k * fastest for k in _POLE_RATIOS)  # type: ignore[return-value]
+
+
 @dataclass(frozen=True, slots=True)
 class SpeedObserverConfig:
     """Parameters of one wheel's instantaneous speed observer.
 
     J_n, B_n: the wheel's nominal inertia and damping (defaults: half of ChairModel's
     J_theta, B_theta, docs/architecture.md). poles_rad_s: continuous-time poles of the
-    corrected error dynamics, three distinct negative reals with |s| dt <= 0.5; the
-    defaults were chosen on simulated low-speed runs (docs/estimation.md).
+    corrected error dynamics, three distinct negative reals with |s| dt <= 0.5; None (the
+    default) takes :func:`resolution_poles` for counts_per_rev and dt, (−10, −15, −20)
+    rad/s at 4096 counts/rev and 2 ms (docs/estimation.md).
     """
 
     J_n: float = 4.6                   # kg·m²
     B_n: float = 0.5                   # N·m·s/rad
     counts_per_rev: int = 4096         # encoder counts per wheel revolution
     dt: float = 0.002                  # s
-    poles_rad_s: tuple[float, float, float] = (-20.0, -30.0, -40.0)
+    poles_rad_s: tuple[float, float, float] | None = None     # rad/s; None: resolution_poles
     latched_error: bool = True         # False: conventional observer (B.3)
     max_predict_s: float = 0.02        # s without a sample predicted through (at most); then lost
 
@@ -103,6 +144,8 @@ class SpeedObserverConfig:
                 and not isinstance(self.counts_per_rev, bool) and self.counts_per_rev >= 1):
             raise ParameterError("counts_per_rev", self.counts_per_rev, "must be an int >= 1")
         check_dt(self.dt)
+        if self.poles_rad_s is None:
+            object.__setattr__(self, "poles_rad_s", resolution_poles(self.counts_per_rev, self.dt))
         poles = self.poles_rad_s
         if not (isinstance(poles, tuple) and len(poles) == 3):
             raise ParameterError("poles_rad_s", poles, "must be a tuple of 3 negative reals")
