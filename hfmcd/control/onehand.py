@@ -27,9 +27,23 @@ become 0, which represents that the wheelchair stops." So:
   asymptotically; at β_o = 1 s/(N·m) that is τ̇ ≥ τ̇_0 + 4.6 N·m/s) — a sharp push, the
   circled rate peak of fig. 6.4;
 - while latched K = 1, whatever the rate does (the release of the push drives τ̇ negative);
-- it releases on the tick the chair has stopped with the hand off the rim:
-  |ω| ≤ ``release_speed_rad_s`` **and** |τ_p| ≤ ``release_torque_nm``; from that tick K is
-  K_raw again. A push against a kerb (τ held, ω = 0) or coasting (τ = 0, ω ≠ 0) keeps it.
+- it releases once the chair has *stayed* stopped with the hand off the rim for
+  ``release_hold_s``: |ω| ≤ ``release_speed_rad_s`` **and** |τ_p| ≤ ``release_torque_nm`` on
+  every tick of that time; from then K is K_raw again. A push against a kerb (τ held,
+  ω = 0) or coasting (τ = 0, ω ≠ 0) keeps it. "The wheelchair stops" is a state, not an
+  instant: a stroke from rest begins with the chair still and, after a light jab, the
+  torque back under 1 N·m for a few tens of milliseconds before the stroke builds; a
+  release on that instant dropped the latch of every 3 N·m jab from rest, and the chair,
+  K = 0 for the whole first stroke, turned on (135° on the course of fig. 6.8).
+
+Lower limit of the jab (docs/control-ch5-6.md). K latches when the filtered rate reaches
+τ̇_L = τ̇_0 + ln(l/(1 − l))/β_o (24.6 N·m/s at the defaults, l the latch level). A jab of
+height j over T_j (raised cosine) has the rate peak π j/T_j; the filter s/(T_d s + 1)
+passes a fraction of it (0.32 for T_j = 80 ms, T_d = 60 ms), so a jab latches from
+j ≥ τ̇_L T_j/(0.32 π) ≈ 2.0 N·m (less on a rising stroke, whose own rate adds). The rim
+sensors' noise (0.2 N·m RMS per 2 ms sample, white) reaches the filtered rate with
+3.3 N·m/s RMS and peaks at 14 N·m/s over 100 s: τ̇_L is 7.5 σ away, so noise alone does
+not latch; T_d = 20 ms let it (σ ≈ 9 N·m/s).
 
 Outputs per wheel (N·m, forward positive), for the core to combine:
 
@@ -86,6 +100,9 @@ class OneHandConfig:
     release_speed_rad_s         |ω| at or below which the chair counts as stopped (default
                                 0.05 rad/s, 1.5 cm/s at the rim)
     release_torque_nm           |τ_p| at or below which the hand counts as off (default 1.0)
+    release_hold_s              how long the chair must stay stopped, hand off, before K
+                                releases, s (default 0.3: longer than the dip after a
+                                jab, shorter than a rider's pause at rest)
     method                      discretisation of the rate filter, "bilinear" (default) or
                                 "zoh"
 
@@ -101,6 +118,7 @@ class OneHandConfig:
     derivative_time_constant_s: float = 0.06
     release_speed_rad_s: float = 0.05
     release_torque_nm: float = 1.0
+    release_hold_s: float = 0.3
     method: str = "bilinear"
 
     def __post_init__(self) -> None:
@@ -108,6 +126,7 @@ class OneHandConfig:
                      "release_speed_rad_s", "release_torque_nm"):
             require_positive(name, getattr(self, name))
         require_range("rate_threshold_nm_s", self.rate_threshold_nm_s, 0.0, 1e6, "N·m/s")
+        require_range("release_hold_s", self.release_hold_s, 0.0, 60.0, "s")
         if not (isinstance(self.latch_level, (int, float)) and 0.5 < self.latch_level < 1.0):
             raise ParameterError("latch_level", self.latch_level, "must be in (0.5, 1)")
         if self.hand not in HANDS:
@@ -117,11 +136,13 @@ class OneHandConfig:
 
 
 class OneHandState(NamedTuple):
-    """Rate-filter memory, the latch, and the count of ticks with non-finite input."""
+    """Rate-filter memory, the latch, the ticks the chair has been stopped while latched,
+    and the count of ticks with non-finite input."""
 
     rate_filter: tuple[float, ...] = (0.0,)
     latched: bool = False
     bad_input_count: int = 0
+    stopped_ticks: int = 0
 
 
 class OneHandOutput(NamedTuple):
@@ -150,7 +171,7 @@ class OneHandPropulsion:
     """
 
     __slots__ = ("config", "rate_filter", "_right", "_beta", "_rate0", "_latch",
-                 "_w_rel", "_t_rel")
+                 "_w_rel", "_t_rel", "_hold")
 
     def __init__(self, config: OneHandConfig | None = None) -> None:
         cfg = OneHandConfig() if config is None else config
@@ -166,6 +187,7 @@ class OneHandPropulsion:
         self._latch = cfg.latch_level
         self._w_rel = cfg.release_speed_rad_s
         self._t_rel = cfg.release_torque_nm
+        self._hold = max(1, round(cfg.release_hold_s / cfg.dt))   # ticks stopped to release
 
     def initial_state(self) -> OneHandState:
         """Unlatched, rate filter at rest."""
@@ -186,8 +208,11 @@ class OneHandPropulsion:
         mag_rate = rate if tp >= 0.0 else -rate                  # d|τ_p|/dt
         k_raw = sigmoid(self._beta * (mag_rate - self._rate0))  # (6.1)
         latched = state.latched
+        stopped = 0
         if latched and abs(omega_rad_s) <= self._w_rel and abs(tp) <= self._t_rel:
-            latched = False                                      # stopped, hand off
+            stopped = state.stopped_ticks + 1
+            if stopped >= self._hold:
+                latched, stopped = False, 0                      # stayed stopped, hand off
         if not latched and k_raw >= self._latch:
             latched = True                                       # "once K becomes 1"
         k = 1.0 if latched else k_raw
@@ -198,4 +223,4 @@ class OneHandPropulsion:
             out = OneHandOutput(sync_o, tp, bal, -bal, k, k_raw, latched, rate, False)
         else:
             out = OneHandOutput(tp, sync_o, -bal, bal, k, k_raw, latched, rate, False)
-        return OneHandState(filt, latched, state.bad_input_count), out
+        return OneHandState(filt, latched, state.bad_input_count, stopped), out
