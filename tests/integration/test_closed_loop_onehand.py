@@ -51,3 +51,31 @@ def test_one_hand_course_with_quiet_rim_sensors() -> None:
     above; T_d = 0.02 s failed it, 0.06 s passes)."""
     assert_course(ex.one_hand(AssistMode.ONE_HAND, rim_noise_nm=0.05),
                   ex.one_hand(AssistMode.CONVENTIONAL, rim_noise_nm=0.05))
+
+
+def _bench():
+    """bench/accuracy.py, whose course takes the hand and the jab as arguments."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "bench" / "accuracy.py"
+    spec = importlib.util.spec_from_file_location("bench_accuracy", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("hand", ["right", "left"])
+def test_one_hand_course_with_a_weak_riders_jabs(hand: str) -> None:
+    """The same course with jabs of 3 N·m (a weak rider; the limit derived in onehand.py is
+    ≈ 2 N·m), either hand. The chair starts each straight stroke from rest, so the latch
+    must survive the instant after the jab when the chair is still and the torque is back
+    under 1 N·m; it used to release there and the chair turned 135° along the straight.
+    Same claims as the 8 N·m course; the left hand's course is the mirror image (turn to
+    the right, negative heading)."""
+    b = _bench()
+    sign = 1.0 if hand == "right" else -1.0
+    oh = b.one_hand_course(hand, 3.0)
+    conv = b.one_hand_course(hand, 3.0, mode=AssistMode.CONVENTIONAL)
+    mirrored = [o._replace(turn_heading_rad=sign * o.turn_heading_rad) for o in (oh, conv)]
+    assert_course(*mirrored)

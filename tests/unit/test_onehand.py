@@ -111,14 +111,45 @@ def test_sharp_push_latches_and_holds_until_stopped_with_hand_off() -> None:
     assert 0.5 < t[i_latch] < 0.5 + 0.2                                # before the peak torque
     # held at 1 through the release of the push (K_raw → 0), the coast, the light touch and
     # the push against the kerb after the chair has stopped (τ held, ω = 0)
-    held = (t >= t[i_latch]) & (t < 6.5)
+    hold = OneHandConfig().release_hold_s
+    held = (t >= t[i_latch]) & (t < 6.5 + hold - 2 * DT)
     assert np.all(out["K"][held] == 1.0)
     assert out["K_raw"][held].min() < 1e-6
-    # released only once stopped (|ω| ≤ 0.05) with the hand off (|τ| ≤ 1): at 6.5 s
+    # released only once stopped (|ω| ≤ 0.05) with the hand off (|τ| ≤ 1) for release_hold_s:
+    # the condition holds from 6.5 s, so the hold's last tick is 6.5 s + hold − DT
     i_rel = int(np.flatnonzero((out["latched"] == 0) & (t > t[i_latch]))[0])
-    assert t[i_rel] == pytest.approx(6.5, abs=DT)
+    assert t[i_rel] == pytest.approx(6.5 + hold - DT, abs=DT / 2)
     assert out["K"][i_rel] == pytest.approx(out["K_raw"][i_rel])
     assert not out["latched"][i_rel:].any()
+
+
+def test_a_light_jab_from_rest_keeps_its_latch() -> None:
+    """A 3 N·m jab (80 ms) at the start of a stroke from rest: the chair is still while
+    the jab falls back under release_torque_nm (1 N·m) for ~40 ms before the stroke has
+    built up. That dip is not "the wheelchair stops" (§6.3.1): K stays latched through it
+    and through the stroke (released on that dip before release_hold_s existed)."""
+    t = np.arange(0, 1.5, DT)
+    u = np.clip((t - 0.2) / 0.08, 0.0, 1.0)
+    jab = 3.0 * (1 - np.cos(2 * np.pi * u)) / 2
+    stroke = 5.0 * (1 - np.cos(np.pi * np.clip((t - 0.2) / 0.4, 0.0, 1.0))) / 2
+    omega = np.where(t < 0.35, 0.0, 1.0)          # the chair starts to roll after the jab
+    out = run_block(OneHandPropulsion(), np.zeros_like(t), jab + stroke, omega)
+    i_latch = int(np.argmax(out["latched"]))
+    assert out["latched"][i_latch] and t[i_latch] < 0.3
+    dip = (t > t[i_latch]) & (t < 0.35) & (jab + stroke <= 1.0)
+    assert dip.any()                                 # the case is real: τ back under 1 N·m
+    assert out["latched"][i_latch:].all()
+
+
+def test_noise_alone_does_not_latch() -> None:
+    """Hands off, the rim sensors' noise (0.2 N·m RMS per 2 ms sample, white, the
+    simulator's): the filtered rate is 3.3 N·m/s RMS, the latch level τ̇_0 + ln(99)/β =
+    24.6 N·m/s is 7.5 σ away. 100 s of it must not latch (seeded)."""
+    t = np.arange(0, 100.0, DT)
+    noise = np.random.default_rng(3).normal(0.0, 0.2, len(t))
+    out = run_block(OneHandPropulsion(), np.zeros_like(t), noise, np.zeros_like(t))
+    assert not out["latched"].any()
+    assert 2.5 < float(np.std(out["rate"])) < 4.0    # the σ the argument rests on
 
 
 def test_backward_push_is_the_mirror_image() -> None:
