@@ -199,16 +199,33 @@ def row_rollback() -> Row:
                verdict(ok))
 
 
-def downhill(slope_rad: float, rider_kg: float) -> tuple[float, float, bool]:
-    """Two strokes from level ground onto a downhill of ``slope_rad``, then hands off;
-    (steady speed, closed form r (gravity + rolling)/(B + B_d), SAFE_STOP seen), m/s.
-
-    The rider's mass is the simulator's (``PlantParameters.rider_mass_kg``, 70 kg
-    nominal); the core keeps its nominal 100 kg chair: (4.1) does not depend on it."""
-    cfg = ex.config()
+def rider_config(rider_kg: float, changes: dict | None = None):
+    """(CoreConfig, PlantParameters) for a rider of ``rider_kg`` (the simulator's 70 kg
+    nominal): the core configured for that chair as commissioning identifies it (the
+    plant's J_theta, J_yaw, J_phi, φ0, and the reaction torque observers' J_n = J_theta/2;
+    with the 100 kg nominal a 150 kg chair reads ΔJ ω̇ as rider torque and trips the
+    rim-against-observer interlock on its first stroke)."""
     plant = PlantParameters(rider_mass_kg=rider_kg)
-    sc = Scenario("downhill", 45.0, ex.ramp_course(1.0, -slope_rad, ramp_m=60.0),
-                  ex.after_startup(ex.light_strokes(6.0, 2.0)), seed=5)
+    ch = plant.nominal_chair_model()
+    own = {} if rider_kg == PlantParameters().rider_mass_kg else {
+        "chair.J_theta": ch.J_theta, "chair.J_yaw": ch.J_yaw, "chair.J_phi": ch.J_phi,
+        "chair.phi0_rad": ch.phi0_rad, "sensorless.J_n": ch.J_theta / 2.0}
+    return ex.config({**own, **(changes or {})}), plant
+
+
+def downhill(slope_rad: float, rider_kg: float) -> tuple[float, float, bool]:
+    """Two gentle strokes from level ground onto a downhill of ``slope_rad``, then hands
+    off; (steady speed, closed form r (gravity + rolling)/(B + B_d), SAFE_STOP seen), m/s.
+
+    The strokes are gentle (4 N·m: the chair stays below the downhill overspeed limit of
+    a 0.12 rad slope, 0.86 m/s) and the run long (60 s): the attenuation's
+    nominal model remembers the push with J_n/B_n = 9.2 s, e^(-56/9.2) = 0.2 % of it is
+    left in the last 5 s. The rider's mass is the simulator's
+    (``PlantParameters.rider_mass_kg``, 70 kg nominal), the core configured for it
+    (:func:`rider_config`)."""
+    cfg, plant = rider_config(rider_kg)
+    sc = Scenario("downhill", 60.0, ex.ramp_course(1.0, -slope_rad, ramp_m=60.0),
+                  ex.after_startup(ex.light_strokes(4.0, 2.0)), seed=5)
     tr = ex.run(sc, cfg, AssistMode.CONVENTIONAL, plant_params=plant)
     w = (tr.t >= tr.t[-1] - 5.0) & (np.abs(tr.along_slope) > 0.9 * slope_rad)
     B = plant.viscous_theta_nm_s_rad + cfg.attenuation.B_d
@@ -246,29 +263,42 @@ class Camber(NamedTuple):
     safe_stop: bool
 
 
+def _camber_run(lateral_type: str, cross_rad: float, rider_kg: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(distance, heading, d_lat, safety state) per period of the strokes of :func:`camber`."""
+    cfg, plant = rider_config(rider_kg, {"lateral.type": ex.LATERAL_TYPES[lateral_type]})
+    course = ex.camber_course(2.0, cross_rad) if cross_rad else level_course()
+    sc = Scenario("camber", 18.0, course, ex.after_startup(ex.light_strokes(7.0, 4.0)), seed=6)
+    rows = [(s.truth.distance_m, s.truth.heading_rad, s.truth.d_lat_nm, int(s.output.safety.state))
+            for s in run_closed_loop(sc, cfg, AssistMode.CONVENTIONAL, plant_params=plant)]
+    return tuple(np.array(c, dtype=float) for c in zip(*rows))  # type: ignore[return-value]
+
+
+_level_runs: dict[tuple[str, float], tuple] = {}
+
+
 def camber(lateral_type: str, cross_rad: float = ex.SLOPE_RAD, rider_kg: float = 70.0
            ) -> Camber:
     """Four 7 N·m strokes onto a camber (right side lower) at 2 m, coasting across it:
-    heading change from 2.0 m to 12 m. Closed form of the force type, (4.9)-(4.10) with
-    the forward C_1 on the lateral axis: Δθ = (τ + dt) d_lat/(B_yaw + B_d,lat), the heading
-    r/track of it (lateral.py), d_lat the simulator's mean over the camber."""
-    cfg = ex.config({"lateral.type": ex.LATERAL_TYPES[lateral_type]})
-    plant = PlantParameters(rider_mass_kg=rider_kg)
-    sc = Scenario("camber", 18.0, ex.camber_course(2.0, cross_rad),
-                  ex.after_startup(ex.light_strokes(7.0, 4.0)), seed=6)
-    rows = [(s.truth.distance_m, s.truth.heading_rad, s.truth.d_lat_nm,
-             int(s.output.safety.state))
-            for s in run_closed_loop(sc, cfg, AssistMode.CONVENTIONAL, plant_params=plant)]
-    dist, head, dlat, state = (np.array(c, dtype=float) for c in zip(*rows))
-    k0 = int(np.searchsorted(dist, 2.0))
+    the heading change from 2.0 m to 12 m less that of the same strokes on level ground
+    (the camber's part only: the rims' noise alone turns the chair a little). Closed
+    form of the force type, (4.9)-(4.10) with the forward C_1 on the lateral axis:
+    Δθ = (τ + dt) d_lat/(B_yaw + B_d,lat), the heading r/track of it (lateral.py), d_lat
+    the simulator's mean over the camber."""
+    cfg = rider_config(rider_kg, {"lateral.type": ex.LATERAL_TYPES[lateral_type]})[0]
+    dist, head, dlat, state = _camber_run(lateral_type, cross_rad, rider_kg)
+    key = (lateral_type, rider_kg)
+    if key not in _level_runs:
+        _level_runs[key] = _camber_run(lateral_type, 0.0, rider_kg)
+    ldist, lhead = _level_runs[key][:2]
     k1 = min(int(np.searchsorted(dist, 12.0)), len(dist) - 1)
+    end = min(float(dist[k1]), float(ldist[-1]))
+    change = [float(np.interp(end, x, h) - np.interp(2.0, x, h)) for x, h in ((dist, head), (ldist, lhead))]
     on = (dist > 2.5) & (np.arange(len(dist)) <= k1)
     d = float(np.mean(dlat[on]))
     lf = cfg.lateral_force
-    b_lat = cfg.chair.B_yaw + getattr(lf, "B_d", 0.0)
-    closed = (lf.tau_s + cfg.dt) * d / b_lat * cfg.chair.wheel_radius_m / cfg.chair.track_m
-    return Camber(float(head[k1] - head[k0]), closed, d,
-                  bool(np.any(state == int(SafetyState.SAFE_STOP))))
+    closed = (lf.tau_s + cfg.dt) * d / (cfg.chair.B_yaw + lf.B_d) * cfg.chair.wheel_radius_m / cfg.chair.track_m
+    return Camber(change[0] - change[1], closed, d, bool(np.any(state == int(SafetyState.SAFE_STOP))))
 
 
 def row_lateral() -> Row:

@@ -438,11 +438,14 @@ class Core:
             sl_tl, sl_tr = o_l.torque_nm * tip_factor, o_r.torque_nm * tip_factor
         if mode != AssistMode.OFF and self.config.lateral_type != "none":
             rate_diff = om_r - om_l
+            # the lateral torque the rider asks for: the rims' difference and the assist's,
+            # which the nominal yaw models of (4.11)-(4.13) and fig. 4.17's C_1 follow
+            known = (rim_r - rim_l) + (ff_r - ff_l) + (oh_r - oh_l) + (sl_tr - sl_tl)
             if isinstance(self.lateral, LateralForceType):
                 applied = s.last_lateral_nm + (rim_r - rim_l)
-                lat_state, lat = self.lateral.step(s.lateral, rate_diff, applied)
+                lat_state, lat = self.lateral.step(s.lateral, rate_diff, applied, known)
             else:
-                lat_state, lat = self.lateral.step(s.lateral, rim_r - rim_l, rate_diff, heading)
+                lat_state, lat = self.lateral.step(s.lateral, known, rate_diff, heading)
             la_l, la_r = lat.torque_l_nm, lat.torque_r_nm
 
         req_l = ff_l + sl_tl + oh_l + at_l + la_l

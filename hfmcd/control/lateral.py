@@ -15,18 +15,26 @@ low-pass filtered disturbance estimate:
     d̂_lat = Q(s)·(P_n⁻¹ Δθ̇ − Δτ_applied),   Q = 1/(τ s + 1)
     τ_lat  = −d̂_lat
 
-and, with a forward-type impedance C_1 on the lateral axis as well (the red blocks of
-fig. 4.17, a separate :class:`~hfmcd.control.impedance.ImpedanceController`), the lateral
-error obeys
+and the forward impedance C_1 of fig. 4.5 acts on the lateral axis too (the red blocks
+of fig. 4.17: C_1 is per wheel, so on Δθ it is the same C_1 on the difference of the
+wheels' errors). Per wheel C_1 = J_d,w s + B_d,w with the forward axis's B_d = 2 B_d,w
+(τ_θ = τ_l + τ_r on the mean angle), so on the lateral axis it is J_d/2 s + B_d/2 on
+Δθ̇_n − Δθ̇, Δθ̇_n the nominal yaw model driven by the known lateral torque (the rider's
+rim difference and the assist's: what the rider asked for is not resisted):
 
+    τ_lat = −d̂_lat + (J_d,lat s/(s/ω_f + 1) + B_d,lat)(Δθ̇_n − Δθ̇)
     e_lat/d_lat = P/(1 + P C_1) · (1 − Q) = P/(1 + P C_1) · τs/(τs + 1)       # (4.9)+(4.10)
 
-which vanishes as τ → 0 ("0 ideally"). Discretisation: P_n⁻¹ is the exact inverse of the
-ZOH nominal model, P_d⁻¹ = (1 − a z⁻¹)/(b z⁻¹): (Δθ̇[k] − a·Δθ̇[k−1])/b is the torque that
-acted over the last period, so with Δτ_applied = that torque the raw estimate is exactly
-the disturbance held over the last period; Q by the caller's method (Tustin default). The
-discrete loop is therefore P_d (1 − Q_d z⁻¹): one sample more lag than (4.9), which moves
-the steady heading offset τ·d/B of a constant d to (τ + dt)·d/B.
+which vanishes as τ → 0 ("0 ideally"), and a constant d leaves the heading offset
+Δθ = τ d/(B + B_d,lat): C_1 divides the offset of the bare observer by (B + B_d,lat)/B
+(11 with the defaults). Discretisation: P_n⁻¹ is the exact inverse of the ZOH nominal
+model, P_d⁻¹ = (1 − a z⁻¹)/(b z⁻¹): (Δθ̇[k] − a·Δθ̇[k−1])/b is the torque that acted over
+the last period, so with Δτ_applied = that torque (C_1's part included) the raw estimate
+is exactly the disturbance held over the last period; Q by the caller's method (Tustin
+default). The discrete loop is therefore P_d/(1 + P_d C_1) (1 − Q_d z⁻¹): one sample
+more lag than (4.9), which moves the steady offset to (τ + dt)·d/(B + B_d,lat). The
+nominal model is held within ``max_rate_error_rad_s`` of Δθ̇ (a leash, as the forward
+attenuation's: a chair held against a wall does not wind it up).
 
 Position type (fig. 4.18, (4.11)–(4.13)) — heading feedback
 ------------------------------------------------------------
@@ -96,8 +104,17 @@ class LateralForceConfig:
         Nominal yaw model, kg·m², N·m·s/rad. Default ChairModel.J_yaw = 4.29, B_yaw = 1.0.
     tau_s
         Time constant of Q = 1/(τs + 1), s. Default 0.1: rejects a cross slope within a few
-        tenths of a second, leaving the heading offset τ·d/B·r/track (0.1 s · 5 N·m / 1 ≈
-        0.5 rad of Δθ, ≈ 0.27 rad of heading, for a 5 N·m cross-slope torque).
+        tenths of a second, leaving the heading offset τ·d/(B + B_d)·r/track (0.1 s · 5 N·m
+        / 11 ≈ 0.045 rad of Δθ, ≈ 0.024 rad (1.4°) of heading, for a 5 N·m cross-slope
+        torque; without C_1, B_d = 0, eleven times that).
+    J_d, B_d
+        C_1 of fig. 4.17 on the lateral axis, kg·m² and N·m·s/rad (≥ 0): the forward
+        attenuation's per-wheel impedance, i.e. half of attenuation.J_d, attenuation.B_d
+        (hfmcd.params.mapping passes them; 0 when the attenuation is disabled). Default 0, 10.
+    derivative_cutoff_rad_s
+        ω_f of the J_d term, rad/s. Default 30.
+    max_rate_error_rad_s
+        Leash on Δθ̇_n − Δθ̇, rad/s. Default 3.0 (30 N·m from B_d at most).
     max_torque_nm
         Limit of |τ_lat|, N·m. Default 40 (±20 N·m per wheel).
     method
@@ -107,6 +124,10 @@ class LateralForceConfig:
     J_n: float = _CHAIR.J_yaw
     B_n: float = _CHAIR.B_yaw
     tau_s: float = 0.1
+    J_d: float = 0.0
+    B_d: float = 10.0
+    derivative_cutoff_rad_s: float = 30.0
+    max_rate_error_rad_s: float = 3.0
     max_torque_nm: float = 40.0
     method: Method = "bilinear"
     max_root_dt: float = DEFAULT_MAX_ROOT_DT
@@ -114,6 +135,10 @@ class LateralForceConfig:
     def __post_init__(self) -> None:
         check_nominal(self.J_n, self.B_n)
         require_range("tau_s", self.tau_s, 1e-6, 100.0, "s")
+        check_gains(self.J_d, self.B_d, 0.0)
+        require_range("derivative_cutoff_rad_s", self.derivative_cutoff_rad_s, 1e-6,
+                      CUTOFF_MAX, "rad/s")
+        require_range("max_rate_error_rad_s", self.max_rate_error_rad_s, 1e-9, math.inf, "rad/s")
         _check_torque_limit(self.max_torque_nm)
         check_method(self.method)
 
@@ -126,6 +151,8 @@ class LateralForceConfig:
 class LateralForceState(NamedTuple):
     previous_rate_rad_s: float       # Δθ̇ at the previous tick
     q_filter: tuple[float, ...]
+    nominal_rate_rad_s: float = 0.0  # Δθ̇_n of the nominal yaw model (C_1's reference)
+    c1_filter: tuple[float, ...] = ()
 
 
 class LateralForceOutput(NamedTuple):
@@ -133,21 +160,26 @@ class LateralForceOutput(NamedTuple):
     torque_l_nm: float               # −τ_lat/2
     torque_r_nm: float               # +τ_lat/2
     disturbance_estimate_nm: float   # d̂_lat (before the clamp)
-    saturated: bool                  # |d̂_lat| exceeded max_torque_nm
+    saturated: bool                  # the torque limit was reached
+    impedance_nm: float = 0.0        # C_1's part, (J_d s + B_d)(Δθ̇_n − Δθ̇)
 
 
 class LateralForceType:
     """Force-type lateral rejection: a lateral disturbance observer (fig. 4.17).
 
     ``LateralForceType(config, dt)``;
-    ``step(state, rate_diff_rad_s, applied_torque_nm) -> (state, LateralForceOutput)``,
-    ``rate_diff_rad_s`` = θ̇_r − θ̇_l at this tick, ``applied_torque_nm`` = the known
-    lateral torque that acted over the period just ended: the lateral motor command of the
-    previous tick as sent (after any limit) plus the rider's τ_h,r − τ_h,l. Giving the
-    torque actually applied keeps the estimate right when something downstream limits it.
+    ``step(state, rate_diff_rad_s, applied_torque_nm, known_torque_nm)
+    -> (state, LateralForceOutput)``, ``rate_diff_rad_s`` = θ̇_r − θ̇_l at this tick,
+    ``applied_torque_nm`` = the known lateral torque that acted over the period just
+    ended: the lateral motor command of the previous tick as sent (after any limit) plus
+    the rider's τ_h,r − τ_h,l (giving the torque actually applied keeps the estimate right
+    when something downstream limits it); ``known_torque_nm`` = the lateral torque the
+    rider asks for this tick, τ_h,r − τ_h,l plus the assist's difference (feedforward,
+    one-hand, sensorless), which drives C_1's nominal model. With B_d = J_d = 0 it is
+    unused (the bare observer).
     """
 
-    __slots__ = ("config", "dt", "q", "_a", "_inv_b", "_max")
+    __slots__ = ("config", "dt", "q", "_a", "_b", "_inv_b", "_max", "c1", "_max_e", "_c1_on")
 
     def __init__(self, config: LateralForceConfig, dt: float) -> None:
         require_positive("dt", dt)
@@ -157,27 +189,42 @@ class LateralForceType:
                             max_root_dt=config.max_root_dt)
         check_root_bound([config.B_n / config.J_n], dt, config.max_root_dt,
                          what="nominal-model pole")
-        self._a, b = FirstOrderZOH.of(config.J_n, config.B_n, dt)
-        self._inv_b = 1.0 / b
+        self._a, self._b = FirstOrderZOH.of(config.J_n, config.B_n, dt)
+        self._inv_b = 1.0 / self._b
         self._max = config.max_torque_nm
+        self.c1 = impedance_tf(config.J_d, config.B_d, 0.0, config.derivative_cutoff_rad_s,
+                               dt, config.method)
+        if config.J_d > 0.0:
+            check_root_bound([config.derivative_cutoff_rad_s], dt, config.max_root_dt,
+                             what="C_1 derivative filter pole")
+        self._max_e = config.max_rate_error_rad_s
+        self._c1_on = config.J_d > 0.0 or config.B_d > 0.0
 
     def initial_state(self, rate_diff_rad_s: float = 0.0) -> LateralForceState:
-        """Estimate zero; the first raw estimate sees the rate as steady (no kick)."""
-        return LateralForceState(float(rate_diff_rad_s), self.q.initial_state())
+        """Estimate zero, the nominal model at the present rate: no kick at switch-on."""
+        r = float(rate_diff_rad_s)
+        return LateralForceState(r, self.q.initial_state(), r, self.c1.initial_state())
 
-    def step(self, state: LateralForceState, rate_diff_rad_s: float, applied_torque_nm: float
-             ) -> tuple[LateralForceState, LateralForceOutput]:
+    def step(self, state: LateralForceState, rate_diff_rad_s: float, applied_torque_nm: float,
+             known_torque_nm: float = 0.0) -> tuple[LateralForceState, LateralForceOutput]:
         """One tick (plain floats). Non-finite inputs: no torque, state kept, estimate NaN."""
-        if not (math.isfinite(rate_diff_rad_s) and math.isfinite(applied_torque_nm)):
+        if not (math.isfinite(rate_diff_rad_s) and math.isfinite(applied_torque_nm)
+                and math.isfinite(known_torque_nm)):
             return state, LateralForceOutput(0.0, 0.0, 0.0, math.nan, False)
         # P_d⁻¹ Δθ̇: the torque that explains the last period's change of rate, less the
         # known one, is the disturbance held over that period.
         raw = (rate_diff_rad_s - self._a * state[0]) * self._inv_b - applied_torque_nm
         q_state, d_hat = self.q.step(state[1], raw)                 # d̂ = Q(...)
-        tau = -clamp(d_hat, -self._max, self._max)                  # (4.10): cancel d̂
+        w_n, c1_state, u_c1 = state[2], state[3], 0.0
+        if self._c1_on:
+            w_n = clamp(w_n, rate_diff_rad_s - self._max_e, rate_diff_rad_s + self._max_e)
+            c1_state, u_c1 = self.c1.step(c1_state, w_n - rate_diff_rad_s)   # C_1 (fig. 4.17)
+            w_n = self._a * w_n + self._b * known_torque_nm          # nominal yaw model, ZOH
+        u = u_c1 - d_hat                                            # (4.10): cancel d̂
+        tau = clamp(u, -self._max, self._max)
         left, right = split_to_wheels(0.0, tau)
-        return (LateralForceState(rate_diff_rad_s, q_state),
-                LateralForceOutput(tau, left, right, d_hat, abs(d_hat) > self._max))
+        return (LateralForceState(rate_diff_rad_s, q_state, w_n, c1_state),
+                LateralForceOutput(tau, left, right, d_hat, tau != u, u_c1))
 
 
 # ==================================================================== position type

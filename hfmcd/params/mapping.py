@@ -73,8 +73,11 @@ def core_config(p: ParamSet) -> CoreConfig:
         attenuation=ForwardAttenuationConfig.from_chair(chair, J_d=att["J_d"], B_d=att["B_d"]),
         attenuation_enabled=att["enabled"],
         lateral_type=LATERAL_TYPES[lat["type"]],
-        lateral_force=LateralForceConfig.from_chair(chair, tau_s=lat["force_tau_s"],
-                                                    max_torque_nm=lat["max_torque_nm"]),
+        # fig. 4.17's C_1 on the lateral axis is the forward attenuation's per-wheel half
+        lateral_force=LateralForceConfig.from_chair(
+            chair, tau_s=lat["force_tau_s"], max_torque_nm=lat["max_torque_nm"],
+            J_d=att["J_d"] / 2.0 if att["enabled"] else 0.0,
+            B_d=att["B_d"] / 2.0 if att["enabled"] else 0.0),
         lateral_position=LateralPositionConfig.from_chair(chair, K_P=lat["K_P"], K_D=lat["K_D"],
                                                           max_angle_error_rad=0.5,
                                                           max_torque_nm=lat["max_torque_nm"]),
