@@ -43,8 +43,8 @@ def yaw_plant():
 def simulate(kind, d, seconds, rider=None, c1=None, cfg=None):
     """Closed loop with 'none', 'force' or 'position'; returns Δθ, Δθ̇, τ_lat arrays.
 
-    ``c1`` adds a velocity-type lateral impedance (fig. 4.17's red blocks) beside the
-    force type; ``rider`` is the rider's τ_h,r − τ_h,l per tick.
+    ``c1`` adds an external velocity-type lateral impedance beside the block; ``rider`` is
+    the rider's τ_h,r − τ_h,l per tick (the known torque of both types).
     """
     n = int(round(seconds / DT))
     d = np.broadcast_to(np.asarray(d, dtype=float), (n,))
@@ -63,7 +63,7 @@ def simulate(kind, d, seconds, rider=None, c1=None, cfg=None):
         w[k], th[k] = x
         u = 0.0
         if kind == "force":
-            s, out = blk.step(s, x[0], applied)
+            s, out = blk.step(s, x[0], applied, float(rider[k]))
             u = out.torque_nm
         elif kind == "position":
             s, out = blk.step(s, float(rider[k]), x[0], R * x[1] / TRACK)
@@ -78,14 +78,15 @@ def simulate(kind, d, seconds, rider=None, c1=None, cfg=None):
 
 
 # ======================================================================= force type
-@pytest.mark.parametrize("B_d", [0.0, 10.0], ids=["alone", "with-C1"])
+@pytest.mark.parametrize("B_d", [0.0, 10.0, 4.0], ids=["alone", "with-C1", "C1-weaker"])
 def test_force_type_step_response_is_4_9(B_d):
-    """Δθ̇/d_lat = P/(1 + P C_1)·τs/(τs + 1): (4.9) with C_2 of (4.10)."""
-    cfg = LateralForceConfig()
+    """Δθ̇/d_lat = P/(1 + P C_1)·τs/(τs + 1): (4.9) with C_2 of (4.10), C_1 = B_d inside
+    the block (fig. 4.17's red blocks; the default B_d = 10 is the forward attenuation's
+    per-wheel half)."""
+    cfg = LateralForceConfig(B_d=B_d)
     tau = cfg.tau_s
-    c1 = ImpedanceConfig.velocity_control(J, B, B_d=B_d) if B_d else None
     d0, seconds = 5.0, 20.0 * J / (B + B_d)
-    th, w, _ = simulate("force", d0, seconds, c1=c1, cfg=cfg)
+    th, w, _ = simulate("force", d0, seconds, cfg=cfg)
     t = np.arange(len(w)) * DT
     num = np.array([d0 * tau, 0.0])                                   # d·τs
     den = np.polymul([J, B + B_d], [tau, 1.0])                        # (Js + B + B_d)(τs + 1)
@@ -100,7 +101,7 @@ def test_force_type_step_response_is_4_9(B_d):
 
 
 def test_force_type_frequency_response_is_4_9():
-    cfg = LateralForceConfig()
+    cfg = LateralForceConfig(B_d=0.0)          # the observer's part (4.10) alone
     blk = LateralForceType(cfg, DT)
     w = np.logspace(-2, np.log10(0.1 / DT), 50)
     s, z = 1j * w, np.exp(1j * w * DT)
@@ -189,12 +190,10 @@ def test_heading_drift_over_10_m_on_a_cross_slope():
     # position type: d/K_P (settled: ω_n = 5 rad/s, ζ = 0.7)
     pos = LateralPositionConfig()
     assert heading["position"] == pytest.approx(R * d0 / (pos.K_P * TRACK), rel=1e-6)
-    # force type: the offset (τ + dt)·d/B times the part of the slow plant mode elapsed
-    tau = LateralForceConfig().tau_s
-    _, thc = signal.step(([d0 * tau, 0.0], np.polymul(np.polymul([J, B], [tau, 1.0]), [1.0, 0.0])),
-                         T=np.arange(int(round(seconds / DT))) * DT)
-    assert heading["force"] == pytest.approx(R * thc[-1] / TRACK,
-                                             abs=R / TRACK * (2 * DT * d0 * tau / J + DT * d0 / B))
+    # force type with C_1: the offset (τ + dt)·d/(B + B_d), settled (J/(B + B_d) = 0.39 s)
+    lf = LateralForceConfig()
+    tau, b_lat = lf.tau_s, B + lf.B_d
+    assert heading["force"] == pytest.approx(R * (tau + DT) * d0 / b_lat / TRACK, rel=1e-3)
     # the headline: both types keep the heading, without control the chair spins round
     assert abs(heading["none"]) > 50 * abs(heading["force"]) > 0
     assert abs(heading["none"]) > 50 * abs(heading["position"]) > 0
