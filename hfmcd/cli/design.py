@@ -8,9 +8,17 @@ For a parameter set (the defaults, or a YAML file as for ``hfmcd run``):
   door ratio, and the (5.15) bound on the observer's nominal J_n, B_n;
 * robust stability under the modelling errors of (5.15): with the observer filter
   ω_c/(s + ω_c) (metrics.robust_stability, exact over a box of real J, B), a table of
-  nominal (J_n, B_n) against a real chair within ±``range`` of its J, B — which nominal
-  values stay stable for every chair in the box — and the verdict for the configured
-  values over that box and over the box the daemon validates (sensorless J_real_*, B_real_*);
+  nominal (J_n, B_n) against every real chair in a box — which nominal values stay stable
+  for all of them — and the verdict for the configured values. The box is, by default,
+  the one the daemon validates (sensorless.J_real_min … J_real_max, B_real_min …
+  B_real_max: the lightest and heaviest rider the chair is set up for, the smoothest and
+  roughest floor); ``--range F`` asks for J, B within ±F of the chair's instead, a box
+  nobody argued for (±50 % includes a 49 kg chair-plus-rider and half the rolling loss).
+  The margin is printed either way: the largest ±F box around the chair's J, B over which
+  the configured J_n, B_n stay stable, and which bound limits it;
+* the stopping-force check (5.5)–(5.6): a door ratio above 1 (B_M > B) makes the
+  controlled chair harder to stop than an uncontrolled one at the same speed; the report
+  warns with the figure (the daemon refuses a velocity reference with such a design);
 * the forward attenuation's impedance (4.1), 1/(J s + B) → 1/((J + J_d) s + (B + B_d)):
   corner frequencies B/J and (B + B_d)/(J + J_d), the speed attenuation B/(B + B_d) and
   the hands-off roll-back speed on a 1:20 slope;
@@ -34,7 +42,8 @@ from typing import Any
 import numpy as np
 
 from hfmcd.control.impedance import closed_loop_poly, impedance_tf
-from hfmcd.control.metrics import AssistMetrics, RobustStability, assist_metrics, closed_loop_tf, robust_stability
+from hfmcd.control.metrics import (AssistMetrics, RobustStability, assist_metrics, closed_loop_tf,
+                                   door_ratio, robust_stability)
 from hfmcd.core import CoreConfig
 from hfmcd.params.schema import ParamSet
 from hfmcd.types import GRAVITY_M_S2
@@ -51,8 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "frequencies of the forward and lateral impedances.")
     p.add_argument("--config", metavar="FILE", help="YAML parameter file (default: /etc/hfmcd/hfmcd.yaml "
                    "if it exists, else the defaults)")
-    p.add_argument("--range", type=float, default=0.5, metavar="F",
-                   help="real J, B of the chair within ±F of their values for the stability table (default 0.5)")
+    p.add_argument("--range", type=float, default=None, metavar="F",
+                   help="check the real chairs within ±F of the chair's J, B instead of the box the "
+                        "daemon validates (sensorless.J_real_*, B_real_*; the default)")
     p.add_argument("--plot", metavar="FILE.png", help="write Bode plots of the achieved impedances")
     p.set_defaults(func=main)
 
@@ -60,9 +70,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 @dataclass(frozen=True)
 class StabilityTable:
     """``stable[i][j]``: nominal J_n = J_FACTORS[i]·J, B_n = B_FACTORS[j]·B is stable for
-    every real chair in J ∈ [J(1 − f), J(1 + f)], B ∈ [B(1 − f), B(1 + f)]."""
+    every real chair in J ∈ J_range, B ∈ B_range (``box``: which box, in words)."""
 
-    fraction: float
+    fraction: float | None         # ±F around the chair's J, B; None: the validated box
+    box: str
     J_range: tuple[float, float]
     B_range: tuple[float, float]
     J_n: tuple[float, ...]
@@ -79,6 +90,9 @@ class DesignReport:
     table: StabilityTable
     robust_box: RobustStability    # the configured J_n, B_n over the table's box
     robust_validated: RobustStability   # over the box the daemon validates
+    margin_fraction: float         # the largest ±F box around J, B that stays stable
+    margin_limit: str              # what limits it (the worst corner just beyond)
+    stopping_warning: str          # "" or the door-ratio warning of (5.5)-(5.6)
     forward_corner_rad_s: float    # (B + B_d)/(J + J_d)
     forward_open_corner_rad_s: float    # B/J
     forward_speed_ratio: float     # B/(B + B_d): steady speed under a constant disturbance
@@ -90,24 +104,62 @@ def _chair_box(J: float, B: float, f: float) -> tuple[tuple[float, float], tuple
     return (J * (1.0 - f), J * (1.0 + f)), (B * (1.0 - f), B * (1.0 + f))
 
 
-def design_report(params: ParamSet, range_fraction: float = 0.5) -> DesignReport:
-    """The numbers of the module docstring; ParameterError names a refused parameter."""
+def _margin(J: float, B: float, s: Any) -> tuple[float, str]:
+    """Largest F (to 1e-4) with every chair in ±F of J, B stable, and the worst chair just
+    beyond it; (0.999…, "") when even ±99.9 % is stable."""
+    def check(f: float) -> RobustStability:
+        jr, br = _chair_box(J, B, f)
+        return robust_stability(jr, br, s.J_M, s.B_M, s.A, s.J_n, s.B_n, s.dob_cutoff_rad_s)
+
+    lo, hi = 0.0, 0.999
+    if not check(lo).stable:
+        return 0.0, "unstable for the chair itself"
+    if check(hi).stable:
+        return hi, ""
+    while hi - lo > 1e-4:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if check(mid).stable else (lo, mid)
+    w = check(hi)
+    return lo, f"real J = {w.J_worst:.4g} kg·m², B = {w.B_worst:.4g} N·m·s/rad just beyond"
+
+
+def _stopping_warning(B: float, s: Any) -> str:
+    ratio = door_ratio(B, s.B_M, s.A)
+    if ratio <= 1.0:
+        return ""
+    return (f"WARNING: B_M = {s.B_M:g} > B = {B:g} N·m·s/rad: stopping the chair against a velocity "
+            f"reference takes {ratio:.3g}× the torque an uncontrolled chair at the same speed needs "
+            "((5.5)-(5.6), door ratio > 1), and the assist slows the chair (K'·B < 1); "
+            "the daemon refuses sensorless.v_ref_rad_s != 0 with it")
+
+
+def design_report(params: ParamSet, range_fraction: float | None = None) -> DesignReport:
+    """The numbers of the module docstring; ParameterError names a refused parameter.
+
+    range_fraction None (the default) checks the box the daemon validates; F in [0, 1)
+    the chairs within ±F of the chair's J, B."""
     from hfmcd.errors import ParameterError
     from hfmcd.params.mapping import core_config
 
-    if not (0.0 <= range_fraction < 1.0):
+    if range_fraction is not None and not (0.0 <= range_fraction < 1.0):
         raise ParameterError("--range", range_fraction, "must be in [0, 1): the real J, B stay positive")
     cfg = core_config(params)
     chair, s = cfg.chair, cfg.sensorless
     assert s is not None and cfg.attenuation is not None
     J, B = chair.J_theta / 2.0, chair.B_theta / 2.0
     m = assist_metrics(J, B, s.J_M, s.B_M, s.A, s.J_n, s.B_n)
-    J_range, B_range = _chair_box(J, B, range_fraction)
+    if range_fraction is None:
+        J_range, B_range = (s.J_real_min, s.J_real_max), (s.B_real_min, s.B_real_max)
+        box = ("the box the daemon validates (sensorless.J_real_*, B_real_*: the riders and "
+               "floors the chair is set up for)")
+    else:
+        J_range, B_range = _chair_box(J, B, range_fraction)
+        box = f"±{range_fraction:.0%} of the chair's J, B (--range; not the box the daemon validates)"
     J_n = tuple(sorted({round(k * J, 9) for k in J_FACTORS} | {s.J_n}))
     B_n = tuple(sorted({round(k * B, 9) for k in B_FACTORS} | {s.B_n}))
     stable = tuple(tuple(robust_stability(J_range, B_range, s.J_M, s.B_M, s.A, jn, bn,
                                           s.dob_cutoff_rad_s).stable for bn in B_n) for jn in J_n)
-    table = StabilityTable(range_fraction, J_range, B_range, J_n, B_n, stable)
+    table = StabilityTable(range_fraction, box, J_range, B_range, J_n, B_n, stable)
     robust_box = robust_stability(J_range, B_range, s.J_M, s.B_M, s.A, s.J_n, s.B_n, s.dob_cutoff_rad_s)
     robust_val = robust_stability((s.J_real_min, s.J_real_max), (s.B_real_min, s.B_real_max),
                                   s.J_M, s.B_M, s.A, s.J_n, s.B_n, s.dob_cutoff_rad_s)
@@ -116,9 +168,12 @@ def design_report(params: ParamSet, range_fraction: float = 0.5) -> DesignReport
     J_tot, B_tot = Jf + att.J_d, Bf + att.B_d
     # gravity on the mean wheel angle: m g r sin φ with m r² ≈ J_theta (types.ChairModel)
     d_slope = Jf * GRAVITY_M_S2 * math.sin(SLOPE_RAD) / chair.wheel_radius_m
+    margin, limit = _margin(J, B, s)
     return DesignReport(
         config=cfg, J_wheel=J, B_wheel=B, metrics=m, table=table, robust_box=robust_box,
-        robust_validated=robust_val, forward_corner_rad_s=B_tot / J_tot,
+        robust_validated=robust_val, margin_fraction=margin, margin_limit=limit,
+        stopping_warning=_stopping_warning(s.B_real_min, s),
+        forward_corner_rad_s=B_tot / J_tot,
         forward_open_corner_rad_s=Bf / Jf if Bf > 0 else 0.0,
         forward_speed_ratio=Bf / B_tot if B_tot > 0 else math.nan,
         rollback_m_s=chair.wheel_radius_m * d_slope / B_tot if B_tot > 0 else math.inf,
@@ -132,9 +187,12 @@ def _lateral(cfg: CoreConfig) -> dict[str, float]:
     if cfg.lateral_type == "force":
         lf = cfg.lateral_force
         assert lf is not None
-        # steady Δθ offset of a constant d is τ·d/B (lateral.py); per N·m of d_lat, in heading
+        # steady Δθ offset of a constant d is τ·d/(B + B_d) with fig. 4.17's C_1 (lateral.py);
+        # per N·m of d_lat, in heading
+        b_lat = B + lf.B_d
         return {"type": 1.0, "tau_s": lf.tau_s, "corner_q_rad_s": 1.0 / lf.tau_s,
-                "corner_plant_rad_s": B / J, "heading_per_nm": lf.tau_s / B * heading_per_rad if B > 0 else math.inf}
+                "corner_plant_rad_s": b_lat / (J + lf.J_d), "B_d": lf.B_d,
+                "heading_per_nm": lf.tau_s / b_lat * heading_per_rad if b_lat > 0 else math.inf}
     if cfg.lateral_type == "position":
         lp = cfg.lateral_position
         assert lp is not None
@@ -164,8 +222,10 @@ def responses(cfg: CoreConfig) -> dict[str, tuple[Tf, Tf, str]]:
     if cfg.lateral_type == "force":
         lf = cfg.lateral_force
         assert lf is not None
-        out["lateral"] = (open_yaw, (np.array([lf.tau_s, 0.0]), np.polymul([Jy, By], [lf.tau_s, 1.0])),
-                          "lateral: d_lat → Δθ̇ (force type, (4.9)-(4.10))")
+        # P/(1 + P C_1)·τs/(τs + 1), C_1 = J_d s + B_d (its derivative filter left out)
+        out["lateral"] = (open_yaw, (np.array([lf.tau_s, 0.0]),
+                                     np.polymul([Jy + lf.J_d, By + lf.B_d], [lf.tau_s, 1.0])),
+                          "lateral: d_lat → Δθ̇ (force type with C_1, (4.9)-(4.10))")
     elif cfg.lateral_type == "position":
         lp = cfg.lateral_position
         assert lp is not None
@@ -236,27 +296,34 @@ def report_text(rep: DesignReport) -> str:
         f"  jerk peak = {m.jerk_peak:.4g} (rad/s²)/N·m = 1/J (5.11); ratio to a plain amplifier "
         f"τ_h/τ_l = {m.jerk_peak_ratio:.4g}",
         f"  stopping-force ratio A·B_M/(B_M + A) = {m.stopping_force_ratio:.4g} N·m per rad/s (5.6); "
-        f"door ratio = {m.door_ratio:.4g} (1/{1 / m.door_ratio:.0f})",
+        f"door ratio = {m.door_ratio:.4g} (1/{1 / m.door_ratio:.3g}; above 1 the chair is harder to stop "
+        f"than an uncontrolled one)",
         f"  (5.15) with the real J, B: J_n < {m.J_n_max:.4g}, B_n < {m.B_n_max:.4g}: "
         f"{'stable' if m.stable else 'UNSTABLE'} (ideal observer)",
         "",
         f"robust stability, observer filter ω_c = {s.dob_cutoff_rad_s:g} rad/s, every real chair with "
-        f"J in [{t.J_range[0]:.4g}, {t.J_range[1]:.4g}], B in [{t.B_range[0]:.4g}, {t.B_range[1]:.4g}] "
-        f"(±{t.fraction:.0%}):",
+        f"J in [{t.J_range[0]:.4g}, {t.J_range[1]:.4g}], B in [{t.B_range[0]:.4g}, {t.B_range[1]:.4g}]: "
+        f"{t.box}",
         "  J_n \\ B_n " + "".join(f"{b:>9.4g}" for b in t.B_n),
     ]
     for jn, row in zip(t.J_n, t.stable):
         cells = "".join(f"{('stable' if ok else '-'):>9}" for ok in row)
         mark = " <- configured J_n" if jn == s.J_n else ""
         lines.append(f"  {jn:>9.4g} {cells}{mark}")
-    for label, rs, box in (
-        (f"±{t.fraction:.0%} box", rep.robust_box, None),
-        ("box the daemon validates", rep.robust_validated,
-         f"J in [{s.J_real_min:g}, {s.J_real_max:g}], B in [{s.B_real_min:g}, {s.B_real_max:g}]")):
+    boxes = [("box the daemon validates", rep.robust_validated,
+              f"J in [{s.J_real_min:g}, {s.J_real_max:g}], B in [{s.B_real_min:g}, {s.B_real_max:g}]")]
+    if t.fraction is not None:
+        boxes.insert(0, (f"±{t.fraction:.0%} box", rep.robust_box, None))
+    for label, rs, box in boxes:
         where = f" ({box})" if box else ""
         verdict = "stable" if rs.stable else "UNSTABLE"
         lines.append(f"  configured J_n = {s.J_n:g}, B_n = {s.B_n:g} over the {label}{where}: {verdict}; "
                      f"worst real J = {rs.J_worst:.4g}, B = {rs.B_worst:.4g}")
+    lines.append(f"  margin: the configured J_n, B_n stay stable for every chair within "
+                 f"±{rep.margin_fraction:.1%} of J = {rep.J_wheel:.4g}, B = {rep.B_wheel:.4g}"
+                 + (f" ({rep.margin_limit})" if rep.margin_limit else ""))
+    if rep.stopping_warning:
+        lines.append("  " + rep.stopping_warning)
     att = cfg.attenuation
     lines += [
         "",
@@ -269,8 +336,10 @@ def report_text(rep: DesignReport) -> str:
     ]
     lat = rep.lateral
     if lat["type"] == 1.0:
-        lines += [f"lateral rejection, force type (4.9)-(4.10): τ = {lat['tau_s']:g} s",
-                  f"  corners 1/τ = {_hz(lat['corner_q_rad_s'])}, yaw B/J = {_hz(lat['corner_plant_rad_s'])}; "
+        lines += [f"lateral rejection, force type (4.9)-(4.10): τ = {lat['tau_s']:g} s, "
+                  f"C_1 on the lateral axis B_d = {lat['B_d']:g} N·m·s/rad",
+                  f"  corners 1/τ = {_hz(lat['corner_q_rad_s'])}, yaw (B + B_d)/(J + J_d) = "
+                  f"{_hz(lat['corner_plant_rad_s'])}; "
                   f"steady heading offset {lat['heading_per_nm']:.3g} rad per N·m of d_lat"]
     elif lat["type"] == 2.0:
         lines += ["lateral rejection, position type (4.13):",

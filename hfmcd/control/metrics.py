@@ -109,6 +109,15 @@ def stability_bound(J: float, B: float, J_M: float, B_M: float, A: float) -> tup
     return J + (J * B_M + (B + A) * J_M) / A, B + (B + A) * B_M / A
 
 
+def door_ratio(B: float, B_M: float, A: float) -> float:
+    """Stopping torque with the assist over the uncontrolled chair's at the same free
+    speed, B_M (B + A)/(B (B_M + A)) ((5.5), (5.6)); > 1 exactly when B_M > B: the
+    controlled chair is then harder to stop than one without control. Dimensionless."""
+    for name, value in (("B", B), ("B_M", B_M), ("A", A)):
+        require_positive(name, value)
+    return B_M * (B + A) / (B * (B_M + A))
+
+
 def _cubic(J: float, B: float, J_M: float, B_M: float, A: float, J_n: float, B_n: float,
            wc: float) -> tuple[float, float, float, float]:
     """(a3, a2, a1, a0) of the loop with the observer filter ω_c/(s + ω_c) (docstring)."""
@@ -280,7 +289,7 @@ def assist_metrics(J: float, B: float, J_M: float, B_M: float, A: float,
         jerk_peak_ratio=tau_h / tau_l,
         assist_ratio_dc=K_prime * B,
         stopping_force_ratio=A * B_M / (B_M + A),              # (5.6)
-        door_ratio=B_M * (B + A) / (B * (B_M + A)),
+        door_ratio=door_ratio(B, B_M, A),
         J_n_max=J_n_max,
         B_n_max=B_n_max,
         J_n=J_n,

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from hfmcd.control.discrete import METHODS, DiscreteTF
-from hfmcd.control.metrics import robust_stability, stability_bound
+from hfmcd.control.metrics import door_ratio, robust_stability, stability_bound
 from hfmcd.errors import ParameterError
 from hfmcd.types import GRAVITY_M_S2, ChairModel, require_positive, require_range
 
@@ -98,6 +98,15 @@ class SensorlessAssistConfig:
                      (default J_n g / r = 150.4 N·m; 0 disables gravity compensation)
     v_imp_max_rad_s  clamp of the target velocity, rad/s (default 6 km/h at r = 0.30 m,
                      5.56 rad/s)
+    v_ref_rad_s      the velocity loop's reference r of (5.4)–(5.6), rad/s (default 0: pure
+                     assist). The caller passes it to :meth:`SensorlessAssist.step` (the
+                     block's ``reference_rad_s``). With r ≠ 0 the chair runs at
+                     A r/(B + A) on its own and a rider stops it with A B_M/(B_M + A)·r of
+                     torque (5.6), the door ratio B_M (B + A)/(B (B_M + A)) of an
+                     uncontrolled chair's B·ω₀; that ratio exceeds 1 exactly when B_M > B,
+                     so r ≠ 0 is refused with B_M > B_real_min (the least real damping,
+                     where the ratio is largest): the controlled chair would be harder to
+                     stop than an uncontrolled one.
     method           discretisation of the target impedance: "bilinear" (default) or "zoh"
 
     Defaults, and why (Table 5.1's ideas in SI at the wheel). The text sets J_M < J,
@@ -133,6 +142,7 @@ class SensorlessAssistConfig:
     dob_cutoff_rad_s: float = 50.0
     M_gravity_nm: float = DEFAULT_M_GRAVITY_NM
     v_imp_max_rad_s: float = DEFAULT_V_IMP_MAX_RAD_S
+    v_ref_rad_s: float = 0.0
     method: str = "bilinear"
 
     def __post_init__(self) -> None:
@@ -149,6 +159,16 @@ class SensorlessAssistConfig:
             raise ParameterError("M_gravity_nm", self.M_gravity_nm, "must be finite")
         if self.method not in METHODS:
             raise ParameterError("method", self.method, f"must be one of {METHODS}")
+        if not (isinstance(self.v_ref_rad_s, (int, float)) and abs(self.v_ref_rad_s) <= self.v_imp_max_rad_s):
+            raise ParameterError("v_ref_rad_s", self.v_ref_rad_s,
+                                 f"must be a finite number within ±v_imp_max_rad_s = {self.v_imp_max_rad_s:g} rad/s")
+        if self.v_ref_rad_s != 0.0 and self.B_M > self.B_real_min:
+            ratio = door_ratio(self.B_real_min, self.B_M, self.A)
+            raise ParameterError(
+                "v_ref_rad_s", self.v_ref_rad_s,
+                f"must be 0 with B_M = {self.B_M:g} > B_real_min = {self.B_real_min:g} N·m·s/rad: "
+                f"stopping the chair would take {ratio:.3g}× the torque an uncontrolled chair at "
+                "the same speed needs ((5.6), door ratio > 1); lower B_M below the real damping")
         J_n_max, B_n_max = stability_bound(self.J_real_min, self.B_real_min,
                                            self.J_M, self.B_M, self.A)
         real = (f"the stability bound (5.15) for real J >= {self.J_real_min:g} kg·m², "
@@ -237,6 +257,12 @@ class SensorlessAssist:
     """
 
     __slots__ = ("config", "impedance", "_b0", "_b1", "_a1", "_A", "_M", "_vmax")
+
+    @property
+    def reference_rad_s(self) -> float:
+        """The configured velocity reference r of (5.4), rad/s: what the caller passes as
+        ``v_ref_rad_s`` to :meth:`step` (0 for pure assist)."""
+        return self.config.v_ref_rad_s
 
     def __init__(self, config: SensorlessAssistConfig | None = None) -> None:
         cfg = SensorlessAssistConfig() if config is None else config

@@ -85,6 +85,7 @@ TUNABLES = Schema([
     _p("sensorless.A", float, 10.0, 0.01, 500.0, "N·m·s/rad", "velocity loop gain A (per wheel)"),
     _p("sensorless.J_n", float, 4.6, 0.01, 50.0, "kg·m²", "nominal wheel inertia J_n; must satisfy (5.15)"),
     _p("sensorless.B_n", float, 0.5, 0.0, 20.0, "N·m·s/rad", "nominal wheel damping B_n; must satisfy (5.15)"),
+    _p("sensorless.v_ref_rad_s", float, 0.0, -5.0, 5.0, "rad/s", "velocity reference r of (5.4) per wheel (0: pure assist); refused with B_M > B_real_min, where stopping the chair would take more than an uncontrolled one's torque (5.6)"),
     # one-hand propulsion (6.1) ----------------------------------------------------------
     _p("onehand.hand", int, 1, 0, 1, "", "the hand that propels: 0 left, 1 right"),
     _p("onehand.beta_s_per_nm", float, 1.0, 0.001, 100.0, "s/N·m", "sigmoid slope of (6.1)"),

@@ -163,3 +163,42 @@ def test_design_plot_writes_a_png_or_says_how_to_get_matplotlib(tmp_path, monkey
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     rc, _, err = _hfmcd("design", "--plot", str(tmp_path / "b2.png"))
     assert rc == 1 and err.count("\n") == 1 and "pip install 'hfmcd[plot]'" in err
+
+
+def test_the_box_checked_by_default_is_the_validated_one_and_the_defaults_pass_it(report):
+    """The default box is the one the daemon validates (sensorless J_real_*, B_real_*),
+    the report says so, and the shipped defaults are stable over it (the ±50 % box used to
+    be the default and marked them UNSTABLE: it holds chairs no rider sits in)."""
+    s = report.config.sensorless
+    assert report.table.J_range == (s.J_real_min, s.J_real_max)
+    assert report.table.B_range == (s.B_real_min, s.B_real_max)
+    assert report.table.fraction is None and report.robust_box.stable
+    text = report_text(report)
+    assert "the box the daemon validates" in text and "UNSTABLE" not in text
+    wide = design_report(default_params(), range_fraction=0.5)
+    assert "--range" in wide.table.box and not wide.robust_box.stable
+
+
+def test_the_margin_is_the_edge_of_stability(report):
+    """margin_fraction F: every chair within ±F of J, B is stable, and some chair within
+    ±(F + 0.002) is not (bisection to 1e-4; 0.002 leaves room)."""
+    from hfmcd.control.metrics import robust_stability
+
+    s = report.config.sensorless
+    J, B, F = report.J_wheel, report.B_wheel, report.margin_fraction
+    assert 0.1 < F < 0.9
+
+    def box(f):
+        return robust_stability((J * (1 - f), J * (1 + f)), (B * (1 - f), B * (1 + f)),
+                                s.J_M, s.B_M, s.A, s.J_n, s.B_n, s.dob_cutoff_rad_s).stable
+
+    assert box(F) and not box(F + 0.002)
+    assert f"±{100 * F:.1f}%" in report_text(report)
+
+
+def test_a_design_harder_to_stop_than_an_uncontrolled_chair_is_warned_with_the_figure(report):
+    """B_M = 1 > B = 0.5: door ratio B_M (B + A)/(B (B_M + A)) = 1·10.5/(0.5·11) = 1.91."""
+    assert report.stopping_warning == ""
+    rep = design_report(default_params().with_changes({"sensorless.B_M": 1.0}))
+    assert "WARNING" in rep.stopping_warning and "1.91×" in rep.stopping_warning
+    assert rep.stopping_warning in report_text(rep)

@@ -296,3 +296,25 @@ def test_negative_time_refused() -> None:
     with pytest.raises(ParameterError) as exc:
         velocity_step_response(m, np.array([0.0, -1.0]))
     assert exc.value.name == "t_s"
+
+
+@given(B=pos, B_M=pos, A=pos)
+@settings(max_examples=200, deadline=None)
+def test_the_door_ratio_exceeds_1_exactly_when_B_M_exceeds_B(B: float, B_M: float, A: float) -> None:
+    """door_ratio = B_M (B + A)/(B (B_M + A)) (the stopping torque of (5.6) over (5.5)'s at
+    the same free speed), so door − 1 = A (B_M − B)/(B (B_M + A)): its sign is B_M − B's.
+    Checked against the loop equations' stopping torque, not the formula re-typed."""
+    from hfmcd.control.metrics import door_ratio
+
+    stop = stopping_torque_from_5_4(J=1.0, B=B, J_M=1.0, B_M=B_M, A=A)
+    ratio = -stop / (B * A / (B + A))
+    assert door_ratio(B, B_M, A) == pytest.approx(ratio, rel=1e-9)
+    if abs(B_M - B) > 1e-6 * max(B, B_M):       # away from equality, where round-off decides
+        assert (door_ratio(B, B_M, A) > 1.0) == (B_M > B)
+
+
+def test_the_door_ratio_refuses_non_positive_values_by_name() -> None:
+    from hfmcd.control.metrics import door_ratio
+
+    with pytest.raises(ParameterError, match="B_M"):
+        door_ratio(0.5, 0.0, 10.0)

@@ -486,3 +486,38 @@ def test_gravity_compensation_signs() -> None:
     _, o = block.step(block.initial_state(), -10.0, 0.0, slope_rad=0.1)
     assert o.gravity_torque_nm == pytest.approx(-DEFAULT_M_GRAVITY_NM * math.sin(0.1))
     assert o.d_human_nm == pytest.approx(-10.0 + DEFAULT_M_GRAVITY_NM * math.sin(0.1))
+
+
+def test_a_velocity_reference_is_available_in_the_block_and_runs_the_loop() -> None:
+    """(5.4): u = A (v_imp + r − ω); the configured r is the block's reference_rad_s. At
+    rest with no disturbance the torque is A r."""
+    cfg = SensorlessAssistConfig(v_ref_rad_s=1.5)
+    block = SensorlessAssist(cfg)
+    assert block.reference_rad_s == 1.5
+    _, o = block.step(block.initial_state(), 0.0, 0.0, block.reference_rad_s)
+    assert o.torque_nm == pytest.approx(cfg.A * 1.5, rel=1e-12)
+    assert SensorlessAssist().reference_rad_s == 0.0          # default: pure assist
+
+
+def test_a_velocity_reference_is_refused_where_the_chair_would_be_harder_to_stop() -> None:
+    """B_M > B makes the door ratio of (5.5)-(5.6) exceed 1: with a reference running the
+    chair, a rider would need more torque to stop it than an uncontrolled chair at the same
+    speed (B_M = 1, B = 0.5, A = 10: 1.91×). Refused by name, with the figure; the same
+    design without a reference is accepted (the design report warns)."""
+    with pytest.raises(ParameterError, match=r"v_ref_rad_s.*1\.91×"):
+        SensorlessAssistConfig(B_M=1.0, v_ref_rad_s=1.0)
+    SensorlessAssistConfig(B_M=1.0)
+    with pytest.raises(ParameterError, match="v_ref_rad_s"):
+        SensorlessAssistConfig(v_ref_rad_s=math.nan)
+    with pytest.raises(ParameterError, match="v_ref_rad_s"):
+        SensorlessAssistConfig(v_ref_rad_s=100.0)                 # beyond v_imp_max
+
+
+def test_the_velocity_reference_parameter_reaches_the_block() -> None:
+    from hfmcd.params.mapping import core_config, default_params
+
+    cfg = core_config(default_params().with_changes({"sensorless.v_ref_rad_s": 0.5}))
+    assert cfg.sensorless.v_ref_rad_s == 0.5
+    with pytest.raises(ParameterError, match="v_ref_rad_s"):
+        core_config(default_params().with_changes({"sensorless.v_ref_rad_s": 0.5,
+                                                   "sensorless.B_M": 1.0}))
