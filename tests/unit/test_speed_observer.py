@@ -155,18 +155,42 @@ def test_low_speed_velocity_against_encoder_differences(cpr):
     assert err(est) < 0.5 * err(fd10)
 
 
-def test_latch_beats_the_switch_on_a_coarse_encoder():
-    """Fig. B.6: at 256 counts/rev a pulse comes every 10–60 samples at these speeds, and
-    feeding back the predicted error between them (B.8) tracks better than feeding back
-    nothing (B.3). Claim: at most half the RMS error."""
-    w, tau, counts, _ = wheel_run(20.0, 256)
+@pytest.mark.parametrize("cpr", [64, 256, 1024, 4096])
+def test_latch_beats_the_switch_at_every_resolution(cpr):
+    """Fig. B.6 at 64 to 4096 counts/rev, with the default poles (resolution_poles: they
+    follow √N). The core feeds the observer the motor and the rim torque, so what its
+    model does not know is the rolling loss and the casters' drag: here 10 % of the
+    torque is left out of the input. Claim: the latched predicted error (B.8) tracks
+    better than the switch (B.3) at every resolution, by at least half at 64 counts/rev
+    where pulses are sparsest (measured 4.9 against 11.8 mm/s). With appendix B's fixed
+    (−20, −30, −40) rad/s the latch lost at 1024 and 4096 (2.25/2.17, 1.79/1.72 mm/s) and
+    was no better at 64 (278/291 mm/s)."""
+    w, tau, counts, _ = wheel_run(20.0, cpr)
+    known = 1.8 * tau              # wheel_run gives half the torque as the input
     settle = slice(int(2 / DT), None)
     errs = []
     for latched in (True, False):
-        cfg = SpeedObserverConfig(counts_per_rev=256, latched_error=latched)
-        est = run_speed_observer(InstantaneousSpeedObserver(cfg), tau, counts)
+        cfg = SpeedObserverConfig(counts_per_rev=cpr, latched_error=latched)
+        est = run_speed_observer(InstantaneousSpeedObserver(cfg), known, counts)
         errs.append(math.sqrt(np.mean(((est - w) * R_WHEEL)[settle] ** 2)))
-    assert errs[0] < 0.5 * errs[1]
+    assert errs[0] < errs[1]
+    if cpr == 64:
+        assert errs[0] < 0.5 * errs[1]
+
+
+def test_resolution_poles_follow_the_square_root_of_the_counts():
+    """(−10, −15, −20) rad/s · min(1, √(N/800)), and |s| dt ≤ 0.45 at low loop rates."""
+    from hfmcd.estimation.speed_observer import resolution_poles
+
+    assert resolution_poles(4096, DT) == (-10.0, -15.0, -20.0)
+    assert resolution_poles(800, DT) == (-10.0, -15.0, -20.0)
+    p64 = resolution_poles(64, DT)
+    assert p64 == pytest.approx(tuple(-k * 20.0 * math.sqrt(64 / 800) for k in (0.5, 0.75, 1.0)))
+    assert resolution_poles(256, DT)[2] / p64[2] == pytest.approx(2.0)    # 4× the counts: 2×
+    assert min(resolution_poles(4096, 0.05)) == pytest.approx(-0.45 / 0.05)
+    assert SpeedObserverConfig(counts_per_rev=64).poles_rad_s == p64      # the default
+    with pytest.raises(ParameterError, match="counts_per_rev"):
+        resolution_poles(0, DT)
 
 
 def test_comes_to_rest_and_stays_there():
