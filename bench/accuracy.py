@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/accuracy.py            # print the table (about 2 min of CPU)
     .venv/bin/python bench/accuracy.py --write    # and write it into docs/accuracy.md
-    .venv/bin/python bench/accuracy.py --quick    # CI: the fast rows; exit 1 if one fails
+    .venv/bin/python bench/accuracy.py --quick    # CI: one row per experiment; exit 1 if one fails
 
 Each row runs an experiment of :mod:`hfmcd.sim.experiments` (the same runs the tests in
 tests/integration/test_closed_loop_*.py assert on), or one built here at a condition
@@ -55,7 +55,7 @@ END = "<!-- accuracy-table:end -->"
 #: equal figures bit for bit.
 INPUTS = ("bench/accuracy.py", "hfmcd/core.py", "hfmcd/types.py", "hfmcd/errors.py",
           "hfmcd/accel.py", "hfmcd/control", "hfmcd/estimation", "hfmcd/safety",
-          "hfmcd/sim", "hfmcd/params")
+          "hfmcd/sim", "hfmcd/params", "hfmcd/cli/design.py")
 WIDTHS = (26, 34, 58, 7)
 deg = math.degrees
 
@@ -351,6 +351,31 @@ def row_stopping(quick: bool) -> Row:
                verdict(ok))
 
 
+def row_stopping_check() -> Row:
+    """(5.5)-(5.6) beyond Table 5.1: B_M above the chair's B, refused with a reference."""
+    from hfmcd.cli.design import design_report
+    from hfmcd.errors import ParameterError
+    from hfmcd.params.mapping import default_params
+
+    rep = design_report(default_params().with_changes({"sensorless.B_M": 1.0}))
+    m, s = rep.metrics, rep.config.sensorless
+    B = rep.B_wheel
+    closed = s.B_M * (B + s.A) / (B * (s.B_M + s.A))
+    try:
+        ex.config({"sensorless.B_M": 1.0, "sensorless.v_ref_rad_s": 1.0})
+        refused = ""
+    except ParameterError as exc:
+        refused = exc.name
+    return Row("stopping-check", "stopping force with B_M = 1 > B = 0.5 (5.5)-(5.6)",
+               "door ratio B_M (B + A)/(B (B_M + A)) > 1: harder to stop than an uncontrolled "
+               f"chair (closed form {closed:.3f})",
+               f"hfmcd design: door ratio {m.door_ratio:.3f}, "
+               + ("warned" if rep.stopping_warning else "NOT warned")
+               + f"; a velocity reference with it: {'refused (' + refused + ')' if refused else 'accepted'}",
+               verdict(bool(rep.stopping_warning) and refused == "v_ref_rad_s"
+                       and abs(m.door_ratio - closed) < 1e-9))
+
+
 def row_jerk() -> Row:
     jk = [ex.jerk_step(d) for d in ("default", "table5.1")]
     ok = all(abs(r.assisted / r.unassisted - 1.0) < 0.2 and r.amplifier > 10 * r.assisted for r in jk)
@@ -456,42 +481,44 @@ def row_one_hand_conventional() -> Row:
 
 # ============================================================================ table
 
-#: (row, slow): slow rows are left out of --quick.
+#: (row, args, slow): --quick leaves out the slow rows and keeps one row of each kind of
+#: experiment (each code path that computes a figure), about a minute of CPU.
 ROWS: tuple[tuple[Callable[..., Row], tuple, bool], ...] = (
-    (row_velocity, (), False),
+    (row_velocity, (), True),
     (row_appendix_b, (64,), False),
-    (row_appendix_b, (256,), False),
-    (row_appendix_b, (1024,), False),
-    (row_appendix_b, (4096,), False),
+    (row_appendix_b, (256,), True),
+    (row_appendix_b, (1024,), True),
+    (row_appendix_b, (4096,), True),
     (row_gyro_impulse, (), False),
     (row_gyro_drift, (), True),
     (row_classification, (), True),
     (row_rollback, (), True),
     (row_downhill, (0.03, 70.0), False),
-    (row_downhill, (0.12, 70.0), False),
-    (row_downhill, (0.05, 60.0), False),
-    (row_downhill, (0.05, 120.0), False),
-    (row_tipover, (), False),
-    (row_lateral, (), False),
+    (row_downhill, (0.12, 70.0), True),
+    (row_downhill, (0.05, 60.0), True),
+    (row_downhill, (0.05, 120.0), True),
+    (row_tipover, (), True),
+    (row_lateral, (), True),
     (row_camber, (0.03, 70.0), False),
-    (row_camber, (0.12, 70.0), False),
-    (row_camber, (0.05, 60.0), False),
-    (row_camber, (0.05, 120.0), False),
+    (row_camber, (0.12, 70.0), True),
+    (row_camber, (0.05, 60.0), True),
+    (row_camber, (0.05, 120.0), True),
     (row_sensorless, (), False),
     (row_stopping, (), False),
+    (row_stopping_check, (), False),
     (row_jerk, (), False),
     (row_modelling, (), True),
-    (row_one_hand, ("right", 8.0), False),
-    (row_one_hand, ("left", 8.0), False),
+    (row_one_hand, ("right", 8.0), True),
+    (row_one_hand, ("left", 8.0), True),
     (row_one_hand, ("right", 3.0), False),
-    (row_one_hand, ("left", 3.0), False),
-    (row_one_hand_conventional, (), False),
+    (row_one_hand, ("left", 3.0), True),
+    (row_one_hand_conventional, (), True),
 )
 
 _NOT_A_NUMBER = re.compile(r"\b(nan|inf)\b", re.IGNORECASE)
 
 
-def compute(quick: bool, only: str | None = None) -> Iterator[Row | str]:
+def compute(quick: bool) -> Iterator[Row | str]:
     """Each row, or an error message for a row whose figure could not be computed."""
     for fn, args, slow in ROWS:
         if quick and slow:
@@ -501,8 +528,6 @@ def compute(quick: bool, only: str | None = None) -> Iterator[Row | str]:
             row = fn(*args, *extra)
         except Exception as exc:      # a bench reports every row; the caller exits non-zero
             yield f"{fn.__name__}{args}: {type(exc).__name__}: {exc}"
-            continue
-        if only is not None and row.key != only:
             continue
         if _NOT_A_NUMBER.search(row.figure):
             yield f"{row.key}: a figure is not a number: {row.figure}"
