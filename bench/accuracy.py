@@ -22,6 +22,7 @@ a NaN in the figure).
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import math
 import re
@@ -37,6 +38,7 @@ import scipy.signal
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from hfmcd.core import CoreConfig  # noqa: E402
 from hfmcd.estimation import (InstantaneousSpeedObserver, Situation,  # noqa: E402
                               SpeedObserverConfig)
 from hfmcd.sim import experiments as ex  # noqa: E402
@@ -70,15 +72,29 @@ class Row(NamedTuple):
     verdict: str
 
 
+def _code(source: str) -> str:
+    """The code of a module without its docstrings and comments (``ast.dump``): what the
+    figures can depend on; a reworded docstring does not call for a new table."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
 def input_digest(root: Path = ROOT) -> str:
-    """SHA-256 over the path and bytes of every .py file under :data:`INPUTS`."""
+    """SHA-256 over the path and code (:func:`_code`) of every .py file under :data:`INPUTS`."""
     h = hashlib.sha256()
     files: list[Path] = []
     for name in INPUTS:
         p = root / name
         files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
     for f in files:
-        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        code = _code(f.read_text(encoding="utf-8"))
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + code.encode() + b"\0")
     return h.hexdigest()
 
 
@@ -199,7 +215,7 @@ def row_rollback() -> Row:
                verdict(ok))
 
 
-def rider_config(rider_kg: float, changes: dict | None = None):
+def rider_config(rider_kg: float, changes: dict | None = None) -> tuple[CoreConfig, PlantParameters]:
     """(CoreConfig, PlantParameters) for a rider of ``rider_kg`` (the simulator's 70 kg
     nominal): the core configured for that chair as commissioning identifies it (the
     plant's J_theta, J_yaw, J_phi, φ0, and the reaction torque observers' J_n = J_theta/2;

@@ -62,10 +62,11 @@ not changed, so condition 2 still bounds x⁻ to one count. Without a reading th
 predicts with the latched error (``valid=False``), but only for ``max_predict_s``: the
 gain L was placed for one period of prediction, and the error transition of "N periods
 predicted, then one update" (:meth:`InstantaneousSpeedObserver.gap_spectral_radius`, on
-the error and the shadow error) has a spectral radius above 1 once N T exceeds ~0.07 s at
-the default poles (≈ 2 at N = 75; 45 for 3 updates after N = 500, at T = 2 ms): an estimator
-fed intermittent samples after long gaps then grows without bound, the disturbance state
-d̂ multiplying each gap's drift (l_d ≈ 200 N·m per rad of angle error). Past the horizon
+the error and the shadow error) has a spectral radius above 1 once N T exceeds ~0.14 s at
+the default poles of 4096 counts/rev (1.16 at N = 75, 1.63 at N = 100, at T = 2 ms; with
+appendix B's faster (−20, −30, −40) rad/s already from ~0.07 s): an estimator fed
+intermittent samples after long gaps then grows without bound, the disturbance state d̂
+multiplying each gap's drift (l_d ≈ 26 N·m per rad of angle error). Past the horizon
 the estimate is *lost*: the state is held (no drift of θ̂, ω̂ held), and the first valid
 count restarts the observer there, θ̂ in the middle of that count's interval, ω̂ the held
 estimate, d̂ and the shadow error 0. The restart does not divide the count's change by

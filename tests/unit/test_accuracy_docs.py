@@ -60,3 +60,33 @@ def test_the_table_has_one_well_formed_row_per_bench_row(bench, block) -> None:
 def test_a_recomputed_row_is_in_the_table_verbatim(bench, block) -> None:
     row = bench.row_appendix_b(64)
     assert bench.markdown_row(row) in block, f"the 64 counts/rev row differs from the bench's; {REGENERATE}"
+
+
+def test_quick_mode_exits_non_zero_when_a_figure_cannot_be_computed(bench, monkeypatch, capsys) -> None:
+    """--quick (CI) reports every row and fails on a row that raises or yields a NaN; a
+    table of good rows passes. The rows here are stand-ins: no simulation runs."""
+    def good():
+        return bench.Row("good", "claim", "reference", "figure 1.0 m/s", "yes")
+
+    def nan_row():
+        return bench.Row("nan", "claim", "reference", "figure nan m/s", "NO")
+
+    def broken():
+        raise ValueError("no samples in the window")
+
+    monkeypatch.setattr(bench, "ROWS", ((good, (), False),))
+    assert bench.main(["--quick"]) == 0
+    monkeypatch.setattr(bench, "ROWS", ((good, (), False), (nan_row, (), False), (broken, (), False),
+                                        (broken, (), True)))
+    assert bench.main(["--quick"]) == 1
+    err = capsys.readouterr().err
+    assert "nan: a figure is not a number" in err and "ValueError: no samples" in err
+    assert err.count("ValueError") == 1                  # the slow row was left out
+
+
+def test_the_digest_ignores_docstrings_but_not_code(bench, tmp_path) -> None:
+    """Rewording a docstring leaves the figures as they are; a changed constant does not."""
+    (tmp_path / "m.py").write_text('"""One."""\nX = 1\n', encoding="utf-8")
+    base = bench._code((tmp_path / "m.py").read_text())
+    assert bench._code('"""Two, reworded."""\n# a comment\nX = 1\n') == base
+    assert bench._code('"""One."""\nX = 2\n') != base
