@@ -40,7 +40,8 @@ def tour():
         t = s.truth
         rows.append((t.t_s, int(s.output.safety.state), t.distance_m, t.heading_rad,
                      t.rider_torque_l_nm + t.rider_torque_r_nm,
-                     s.output.torque_l_nm + s.output.torque_r_nm, t.in_wheelie))
+                     s.output.torque_l_nm + s.output.torque_r_nm, t.in_wheelie,
+                     t.rider_torque_r_nm - t.rider_torque_l_nm))
     return np.array(rows)
 
 
@@ -70,7 +71,13 @@ def test_the_hill_is_climbed_assisted_and_the_descent_braked(tour):
 
 
 def test_the_camber_is_crossed_straight(tour):
+    """Until the one-hand part's strokes begin (a deliberate turn, right rim only, which
+    starts while the chair is still in the camber's last metre and is assisted, not
+    resisted, by the lateral control)."""
     camber = _on(tour, CAMBER)
+    steering = np.flatnonzero(np.abs(camber[:, 7]) > 1.0)
+    camber = camber[:steering[0]] if len(steering) else camber
+    assert len(camber) > 500
     assert abs(camber[-1, 3] - camber[0, 3]) < 0.3
 
 
