@@ -262,12 +262,10 @@ class Core:
         self.unwrap = EncoderUnwrapper(max_step_counts=max(
             1.0, MAX_WHEEL_RATE_RAD_S * c.dt * chair.encoder_counts_per_rev / (2.0 * math.pi)))
         J_w, B_w = chair.J_theta / 2.0, chair.B_theta / 2.0
-        # appendix B's observer poles, slowed at low loop rates so that |p|·dt stays
-        # within the discretisation bound (0.45 < 0.5, see hfmcd.control.discrete)
-        slow = min(1.0, 0.45 / (40.0 * c.dt))
+        # appendix B's observer poles follow the encoder's resolution (and are slowed at
+        # low loop rates): speed_observer.resolution_poles, the config's default
         spd = c.speed_observer or SpeedObserverConfig(
-            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt,
-            poles_rad_s=(-20.0 * slow, -30.0 * slow, -40.0 * slow))
+            J_n=J_w, B_n=B_w, counts_per_rev=chair.encoder_counts_per_rev, dt=c.dt)
         with _block("speed observer (appendix B)"):
             self.speed = _make(InstantaneousSpeedObserver, spd)
         with _block("gyro plausibility"):
@@ -503,11 +501,14 @@ class Core:
             sl_tl, sl_tr = o_l.torque_nm * tip_factor, o_r.torque_nm * tip_factor
         if mode != AssistMode.OFF and self.config.lateral_type != "none":
             rate_diff = om_r - om_l
+            # the lateral torque the rider asks for: the rims' difference and the assist's,
+            # which the nominal yaw models of (4.11)-(4.13) and fig. 4.17's C_1 follow
+            known = (rim_r - rim_l) + (ff_r - ff_l) + (oh_r - oh_l) + (sl_tr - sl_tl)
             if isinstance(self.lateral, LateralForceType):
                 applied = s.last_lateral_nm + (rim_r - rim_l)
-                lat_state, lat = self.lateral.step(s.lateral, rate_diff, applied)
+                lat_state, lat = self.lateral.step(s.lateral, rate_diff, applied, known)
             else:
-                lat_state, lat = self.lateral.step(s.lateral, rim_r - rim_l, rate_diff, heading)
+                lat_state, lat = self.lateral.step(s.lateral, known, rate_diff, heading)
             la_l, la_r = lat.torque_l_nm, lat.torque_r_nm
 
         descent = self._descent_brake(est.velocity_m_s, slope) if mode != AssistMode.OFF else 0.0
