@@ -496,8 +496,9 @@ class Core:
                 # pitches the body nose-up like any forward torque (4.6)
                 at_l, at_r = att.torque_l_nm * tip_factor, att.torque_r_nm * tip_factor
         elif mode == AssistMode.SENSORLESS:
-            sl_l, o_l = self.sensorless.step(s.sensorless_l, d_l, om_l, 0.0, slope)
-            sl_r, o_r = self.sensorless.step(s.sensorless_r, d_r, om_r, 0.0, slope)
+            v_ref = self.sensorless.reference_rad_s    # (5.4)-(5.6), sensorless.v_ref_rad_s
+            sl_l, o_l = self.sensorless.step(s.sensorless_l, d_l, om_l, v_ref, slope)
+            sl_r, o_r = self.sensorless.step(s.sensorless_r, d_r, om_r, v_ref, slope)
             sl_tl, sl_tr = o_l.torque_nm * tip_factor, o_r.torque_nm * tip_factor
         if mode != AssistMode.OFF and self.config.lateral_type != "none":
             rate_diff = om_r - om_l
