@@ -476,7 +476,8 @@ class Core:
         if self.config.tipover_enabled and mode != AssistMode.OFF:
             if situation == Situation.WHEELIE:
                 tip_factor = 0.0         # a wheelie: the assist is withheld, not held up
-            protect = 0.5 * self.tipover.protective_torque(est.phi_rad, phi_dot, est.velocity_m_s)
+            if not self.gyro_check.pending(gcheck):
+                protect = 0.5 * self.tipover.protective_torque(est.phi_rad, phi_dot, est.velocity_m_s)
 
         ff_state, att_state, lat_state = s.feedforward, s.attenuation, s.lateral
         sl_l, sl_r, oh_state = s.sensorless_l, s.sensorless_r, s.onehand

@@ -59,7 +59,15 @@ class GyroCheckState(NamedTuple):
 
 class GyroCheck:
     """``step(state, gyro_rad_s, encoder_rate_rad_s, valid) -> (state, plausible, rate_rad_s)``:
-    the rate to give the observer (the reading, or ḡ while it is implausible)."""
+    the rate to give the observer (the reading, or ḡ while it is implausible).
+
+    :meth:`pending` says whether a departure is being confirmed: what acts on the pitch rate
+    at once (the tip-over counter-torque) waits for it, or the motors' reaction to a glitch
+    would move the encoders and make the glitch look real."""
+
+    @staticmethod
+    def pending(state: GyroCheckState) -> bool:
+        return state.odd > 0
 
     def __init__(self, config: GyroCheckConfig) -> None:
         c = config

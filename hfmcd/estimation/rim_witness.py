@@ -34,7 +34,8 @@ While the two disagree beyond tol_w the assist follows the smaller of the two (0
 their signs differ), blended over a second tol_w so that the torque does not jump —
 except while the casters are off the ground, when the witness itself is off; and a
 rim torque that changes faster than a hand can (``rate_max_nm_s``) is followed the same way
-for ``suspect_s``: a single sensor cannot command full torque for longer than the
+for ``suspect_s`` and then until the two agree again — and it is judged even where the
+witness is otherwise left alone: a single sensor cannot command full torque for longer than the
 detection takes.
 """
 
@@ -67,8 +68,8 @@ class RimWitnessConfig:
     rate_allow_nm: float = 3.0          # noise and quantisation on top of it
     suspect_s: float = 0.2
     error_time_s: float = 0.03          # the disagreement's low-pass before it accumulates
-    lateral_nm: float = 15.0            # bound of the learned yaw disturbance per wheel (camber)
-    lateral_time_s: float = 1.0         # its time constant
+    lateral_nm: float = 30.0            # bound of the learned yaw disturbance per wheel (camber)
+    lateral_time_s: float = 0.4         # its time constant
     quiet_rate_rad_s: float = 0.5       # |φ̇| beyond which the body's reaction is in the observers
     quiet_accel_rad_s2: float = 3.0     # |φ̈| likewise (casters meeting a ramp, a crest, a kerb)
     quiet_hold_s: float = 0.15          # and for this long after
@@ -199,7 +200,9 @@ class RimWitness:
         x_r = 0.5 * (self._r2 * a_r + g_term)
         mass = s.mass_kg
         sxy, sxx = s.sxy, s.sxx
-        s_l, s_r, suspect = s.s_l, s.s_r, max(0, s.suspect - 1)
+        s_l, s_r = s.s_l, s.s_r
+        # a suspect rim stays suspect for suspect_s and then until the witness agrees again
+        suspect = max(0, s.suspect - 1) if s.suspect > 1 else s.suspect
         last_l, last_r = s.rim_l, s.rim_r
         lat = s.lateral
         exp_l = r_hat_l + mass * x_l - lat
@@ -213,10 +216,15 @@ class RimWitness:
         if rims_ok:
             if abs(rim_l - last_l) > self._rate or abs(rim_r - last_r) > self._rate:
                 suspect = self._suspect
+            elif suspect == 1 and not quiet and abs(f_l) <= tol_l and abs(f_r) <= tol_r:
+                suspect = 0
             last_l, last_r = rim_l, rim_r
-            if not quiet:
+            if not quiet or suspect:
+                # a rim that stepped faster than a hand is judged even where the witness is
+                # rough (near the balance point, casters landing): no hand explains the step
                 s_l = _cusum(s_l, abs(f_l), tol_l, c.dt)
                 s_r = _cusum(s_r, abs(f_r), tol_r, c.dt)
+            if not quiet:
                 # a camber's pull turns the chair: equal and opposite on the two wheels'
                 # observers, slow, and bounded by what a slope can do
                 lat += self._lat_gain * 0.5 * (e_r - e_l)

@@ -112,5 +112,5 @@ TUNABLES = Schema([
     _p("safety.temp_critical_c", float, 85.0, 20.0, 150.0, "°C", "motor temperature above which the assist stops"),
     _p("safety.rim_disagree_nm", float, 6.0, 1.0, 100.0, "N·m", "rim torque against its witness (the wheel's reaction-torque observer): tolerated difference per wheel, plus rim_disagree_rel of the witness"),
     _p("safety.rim_disagree_rel", float, 0.3, 0.0, 2.0, "", "part of the witness's torque added to the tolerated rim disagreement (the observer's lag grows with the torque)"),
-    _p("safety.rim_disagree_budget_nm_s", float, 1.0, 0.05, 20.0, "N·m·s", "accumulated rim disagreement beyond its tolerance that stops the assist (larger disagreements accumulate faster)"),
+    _p("safety.rim_disagree_budget_nm_s", float, 0.8, 0.05, 20.0, "N·m·s", "accumulated rim disagreement beyond its tolerance that stops the assist (larger disagreements accumulate faster)"),
 ])

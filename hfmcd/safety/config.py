@@ -44,11 +44,11 @@ class SafetyConfig:
     tip_pitch_rate_rad_s: float = 3.0       # nose-up pitch rate that trips regardless
     tip_lookahead_s: float = 0.2            # phase-plane look-ahead φ̂ + φ̇ T
     tip_hysteresis_rad: float = 0.05
-    tip_onset_s: float = 0.04               # the gyro check's confirmation (gyro_check) and more
+    tip_onset_s: float = 0.06               # the gyro check's confirmation (gyro_check) and the observer's return
     # rim sensor against the observer's rider-torque estimate
     rim_disagree_nm: float = 6.0            # per wheel, plus rim_disagree_rel of the witness
     rim_disagree_rel: float = 0.3
-    rim_disagree_budget_nm_s: float = 1.0   # accumulated excess that trips
+    rim_disagree_budget_nm_s: float = 0.8   # accumulated excess that trips
     rim_loss_scale: float = 0.5             # SENSORLESS assist scale without a rim check
     rim_neutral_nm: float = 3.0             # |rim torque| allowed when the assist engages
     # estimates no chair can have (an estimator fault): docs/safety.md argues each figure

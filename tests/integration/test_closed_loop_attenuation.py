@@ -40,14 +40,17 @@ def test_uphill_rollback_speed_is_disturbance_over_B_plus_B_d() -> None:
     assert not r.downhill_stop
 
 
-def test_without_attenuation_the_chair_runs_away_backwards() -> None:
-    """The same run with attenuation off: nothing holds the chair, it accelerates down the
-    ramp ((g sin α − rolling)/(J/(m r)) ≈ 0.36 m/s²) until the downhill-overspeed
-    interlock (1 m/s) stops the assist. Claim: it passes 0.9 m/s backwards, five times the
-    attenuated roll-back of the test above (0.163 m/s), and the interlock fires."""
+def test_without_attenuation_the_chair_rolls_back_to_the_descent_brake() -> None:
+    """The same run with attenuation off: nothing but the core's descent brake holds the
+    chair, which accelerates down the ramp ((g sin α − rolling)/(J/(m r)) ≈ 0.36 m/s²) until
+    the brake (above the descent speed, SafetyConfig.descent_speed_m_s) holds it. Claim: it
+    passes 0.9 m/s backwards, five times the attenuated roll-back of the test above
+    (0.163 m/s), and is held short of the downhill stop (1.3 m/s), which does not fire."""
+    from hfmcd.safety import SafetyConfig
     r = ex.rollback(ex.rollback_trace(False, duration_s=25.0), False)
     assert r.fastest_m_s < -0.9
-    assert r.downhill_stop
+    assert r.fastest_m_s > -SafetyConfig().downhill_speed_m_s
+    assert not r.downhill_stop
 
 
 def test_tipover_protection_keeps_a_hard_push_on_a_slope_from_tipping() -> None:
