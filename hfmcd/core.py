@@ -45,6 +45,7 @@ from contextlib import contextmanager
 from functools import lru_cache
 from typing import Any, NamedTuple
 
+from hfmcd.control.parking import ParkingHold, ParkingHoldConfig
 from hfmcd.control import (
     FeedforwardAssist,
     FeedforwardConfig,
@@ -107,9 +108,9 @@ CASTER_LIFT_RAD = 0.01
 #: Within this of the balance point φ0 the casters carry almost nothing and the body pitches
 #: at the least torque: the wheels' observers hold its reaction, and the rim witness does not judge.
 NEAR_BALANCE_RAD = 0.05
-#: Gain of the descent brake, per wheel (N·m per m/s over the descent speed): 0.1 m/s over it
-#: brakes with 6 N·m a wheel, and the 30 N·m limit at 0.5 m/s over, which holds 150 kg on 0.14 rad.
-DESCENT_GAIN_NM_S_M = 60.0
+#: Gain of the descent brake, per wheel (N·m per m/s over the descent speed): 0.1 m/s over
+#: it brakes with 10 N·m a wheel, the 30 N·m limit at 0.3 m/s over, short of the downhill stop.
+DESCENT_GAIN_NM_S_M = 100.0
 _ATTENUATED = frozenset({AssistMode.CONVENTIONAL, AssistMode.ONE_HAND})  # modes running fig. 4.5
 #: The STANDBY reason while an assist is asked for on a chair without a calibration.
 NOT_CALIBRATED_REASON = ("not calibrated: assist withheld; run `hfmcd calibrate` (chair at rest, "
@@ -144,6 +145,7 @@ class CoreConfig:
     safety: SafetyConfig | None = None
     max_torque_nm: float = 30.0
     max_torque_rate_nm_s: float = 300.0
+    parking: ParkingHoldConfig | None = None     # None: defaults (hill-hold on)
     correction: SensorCorrection = field(default_factory=SensorCorrection)
     calibrated: bool = True       # False: no assist (module docstring); the daemon maps the parameters
 
@@ -243,6 +245,7 @@ class CoreState(NamedTuple):
     mode: AssistMode          # the mode whose controller states are live
     witness: tuple            # the rim witness (mass estimate, disagreement sums)
     gyro_check: tuple         # the last plausible gyro reading
+    parking: tuple            # the hill-hold (hands-off time, parked)
 
 
 class Core:
@@ -304,6 +307,8 @@ class Core:
             self.witness = _make(RimWitness, RimWitnessConfig(
                 dt=c.dt, wheel_radius_m=chair.wheel_radius_m, cutoff_rad_s=sens.dob_cutoff_rad_s,
                 tol_nm=sc.rim_disagree_nm, tol_rel=sc.rim_disagree_rel, budget_nm_s=sc.rim_disagree_budget_nm_s))
+        with _block("hill-hold"):
+            self.parking = _make(ParkingHold, c.parking or ParkingHoldConfig(dt=c.dt))
         with _block("torque limiter"):
             self.limiter = _make(TorqueLimiter, c.max_torque_nm, c.max_torque_rate_nm_s, c.dt)
         # gravity torque on both wheels per unit sin(slope): M_g of (5.16) for two wheels
@@ -330,6 +335,7 @@ class Core:
             last_torque_l_nm=0.0, last_torque_r_nm=0.0, last_lateral_nm=0.0,
             last_limited=False, mode=AssistMode.OFF, witness=self.witness.initial_state(),
             gyro_check=self.gyro_check.initial_state(),
+            parking=self.parking.initial_state(),
         )
 
     def _reset_controllers(self, s: CoreState, theta_dot: float, omega_l: float, omega_r: float,
@@ -539,6 +545,13 @@ class Core:
         limiter, (out_l, out_r), limited = self.limiter.step(s.limiter, req_l, req_r, scale,
                                                              velocity=est.velocity_m_s)
         motor_mode = decision.motor_mode
+        # hill-hold: hands off and slow while assisted, the motor nodes hold the chair
+        park_state, parked = self.parking.step(
+            s.parking, rim_l, rim_r, est.velocity_m_s,
+            rims_ok and torque_mode and mode != AssistMode.SENSORLESS)
+        if parked:
+            torque_mode = False
+            motor_mode = MotorMode.DAMPING
         if not torque_mode:
             # DAMPING, DISABLED and CLEAR_FAULT carry no torque; the limiter restarts at 0
             out_l = out_r = 0.0
@@ -561,7 +574,7 @@ class Core:
         new = CoreState(
             enc_l, enc_r, speed_l, speed_r, bias_state, obs, started, dob_l, dob_r, sit_state,
             ff_state, att_state, lat_state, sl_l, sl_r, oh_state, safety_state, limiter,
-            stale, out_l, out_r, lateral_applied, limited, mode, wit_state, gcheck)
+            stale, out_l, out_r, lateral_applied, limited, mode, wit_state, gcheck, park_state)
         if not torque_mode and decision.state != SafetyState.SAFE_STOP:
             # no assist is acting: controller filters must not integrate a torque nobody applies
             new = self._reset_controllers(new, est.theta_dot_rad_s, om_l, om_r, heading)

@@ -90,9 +90,12 @@ class GyroCheck:
         de = encoder_rate_rad_s - s.enc_slow
         unfollowed = abs(dg) > c.departure_rad_s and abs(de) < c.follow * abs(dg)
         odd = s.odd + 1 if unfollowed else 0
-        if odd > self._confirm and s.held < self._max_hold:
-            return (GyroCheckState(s.gyro_slow, s.enc_slow, odd, s.held + 1, s.rejected + 1, True),
-                    False, s.gyro_slow)
+        if odd > self._confirm:
+            if s.held < self._max_hold:
+                return (GyroCheckState(s.gyro_slow, s.enc_slow, odd, s.held + 1, s.rejected + 1, True),
+                        False, s.gyro_slow)
+            # held as long as it may be: the new level is believed, the means start from it
+            return GyroCheckState(gyro_rad_s, encoder_rate_rad_s, 0, 0, s.rejected, True), True, gyro_rad_s
         k = self._k
         return (GyroCheckState(s.gyro_slow + k * dg, s.enc_slow + k * de, odd if unfollowed else 0,
                                0, s.rejected, True), True, gyro_rad_s)

@@ -20,8 +20,10 @@ ground at rest (x = 0), or one that would need a mass outside the bounds, or one
 appears faster than the estimate's time constant.
 
 Detection (the time shortens as the disagreement grows): per wheel, with e_w the
-disagreement and tol_w = tol + k_rel |expected_w| (the observer's lag and the rest of the
-model error grow with the torque),
+disagreement and tol_w = tol + k_rel |expected_w| + (1 − c) ΔM_0 |x_w| (the observer's lag
+and the rest of the model error grow with the torque; c ∈ [0, 1] is how much of ΔM is
+learned, ΔM_0 its prior spread: before the first pushes a heavy rider's acceleration is
+not a disagreement, while a lie at rest, x = 0, is judged at once),
 
     S_w ← max(0, S_w + (|e_w| − tol_w) · max(1, |e_w| / tol_w) · T)
 
@@ -63,6 +65,7 @@ class RimWitnessConfig:
     excitation: float = 0.1             # |x| [m·m/s², per wheel] that counts as full excitation
     tol_nm: float = 6.0                 # per wheel
     tol_rel: float = 0.3
+    mass_unknown_kg: float = 80.0       # how far from nominal the mass may be before it is learned
     budget_nm_s: float = 0.5
     rate_max_nm_s: float = 3000.0       # no hand's torque rises faster
     rate_allow_nm: float = 3.0          # noise and quantisation on top of it
@@ -84,6 +87,7 @@ class RimWitnessConfig:
         require_positive("excitation", self.excitation)
         require_range("tol_nm", self.tol_nm, 0.5, 100.0, "N·m")
         require_range("tol_rel", self.tol_rel, 0.0, 2.0)
+        require_range("mass_unknown_kg", self.mass_unknown_kg, 0.0, 500.0, "kg")
         require_range("budget_nm_s", self.budget_nm_s, 0.01, 100.0, "N·m·s")
         require_range("rate_max_nm_s", self.rate_max_nm_s, 10.0, 1e6, "N·m/s")
         require_range("rate_allow_nm", self.rate_allow_nm, 0.0, 100.0, "N·m")
@@ -111,6 +115,8 @@ class RimWitnessState(NamedTuple):
     e_l: float = 0.0            # the low-passed disagreements
     e_r: float = 0.0
     lateral: float = 0.0        # the learned yaw disturbance: + on the right wheel, − on the left
+    x_f: float = 0.0            # x_l + x_r and the nominal residual, low-passed for the fit
+    raw_f: float = 0.0
     follow_l: float = 0.0       # last period's torques the assist acted on (the observers' input)
     follow_r: float = 0.0
     pitch_acc: DisturbanceObserverState | None = None   # φ̈ through Q(s)
@@ -165,6 +171,9 @@ class RimWitness:
         self._suspect = max(1, round(c.suspect_s / c.dt))
         self._e_gain = 1.0 if c.error_time_s <= 0.0 else -math.expm1(-c.dt / c.error_time_s)
         self._lat_gain = -math.expm1(-c.dt / c.lateral_time_s)
+        # the fit's regressor holds the filtered acceleration, whose noise would bias ΔM̂
+        # towards 0 (errors in variables): both sides are low-passed over 0.1 s first
+        self._fit_gain = -math.expm1(-c.dt / 0.1)
         self._quiet_hold = round(c.quiet_hold_s / c.dt)
 
     def initial_state(self) -> RimWitnessState:
@@ -200,6 +209,9 @@ class RimWitness:
         x_r = 0.5 * (self._r2 * a_r + g_term)
         mass = s.mass_kg
         sxy, sxx = s.sxy, s.sxx
+        kf = self._fit_gain
+        x_f = s.x_f + kf * (x_l + x_r - s.x_f)
+        raw_f = s.raw_f + kf * ((rim_l - r_hat_l) + (rim_r - r_hat_r) - s.raw_f)   # the lateral part cancels
         s_l, s_r = s.s_l, s.s_r
         # a suspect rim stays suspect for suspect_s and then until the witness agrees again
         suspect = max(0, s.suspect - 1) if s.suspect > 1 else s.suspect
@@ -208,8 +220,10 @@ class RimWitness:
         exp_l = r_hat_l + mass * x_l - lat
         exp_r = r_hat_r + mass * x_r + lat
         e_l, e_r = rim_l - exp_l, rim_r - exp_r
-        tol_l = c.tol_nm + c.tol_rel * abs(exp_l)
-        tol_r = c.tol_nm + c.tol_rel * abs(exp_r)
+        # what the mass not yet learned may still explain: ΔM's prior spread times x
+        unknown = c.mass_unknown_kg * (1.0 - self.mass_confidence(s))
+        tol_l = c.tol_nm + c.tol_rel * abs(exp_l) + unknown * abs(x_l)
+        tol_r = c.tol_nm + c.tol_rel * abs(exp_r) + unknown * abs(x_r)
         k = self._e_gain
         f_l = s.e_l + k * (e_l - s.e_l)
         f_r = s.e_r + k * (e_r - s.e_r)
@@ -224,15 +238,17 @@ class RimWitness:
                 # rough (near the balance point, casters landing): no hand explains the step
                 s_l = _cusum(s_l, abs(f_l), tol_l, c.dt)
                 s_r = _cusum(s_r, abs(f_r), tol_r, c.dt)
-            if not quiet:
-                # a camber's pull turns the chair: equal and opposite on the two wheels'
+            if not quiet and suspect == 0 and max(s_l, s_r) < 0.25 * c.budget_nm_s:
+                # learned only from what no lie explains better: not while a rim is suspect
+                # or a disagreement accumulates.
+                # A camber's pull turns the chair: equal and opposite on the two wheels'
                 # observers, slow, and bounded by what a slope can do
                 lat += self._lat_gain * 0.5 * (e_r - e_l)
                 lat = min(max(lat, -c.lateral_nm), c.lateral_nm)
-                xs = x_l + x_r
+                xs = x_f
                 lam = self._lam * min(1.0, xs * xs / self._exc2)
-                if lam > 0.0 and suspect == 0 and max(s_l, s_r) < 0.25 * c.budget_nm_s:
-                    raw = (rim_l - r_hat_l) + (rim_r - r_hat_r)   # the lateral part cancels
+                if lam > 0.0:
+                    raw = raw_f
                     sxy += lam * (xs * raw - sxy)
                     sxx += lam * (xs * xs - sxx)
                     mass = min(max(sxy / (sxx + self._eps), -c.mass_low_kg), c.mass_high_kg)
@@ -247,7 +263,7 @@ class RimWitness:
             as_l = _follow(rim_l, exp_l, e_l, tol_l, suspect > 0)
             as_r = _follow(rim_r, exp_r, e_r, tol_r, suspect > 0)
         state = RimWitnessState(acc_l, acc_r, sxy, sxx, mass, s_l, s_r, last_l, last_r, suspect, True,
-                                f_l, f_r, lat, as_l, as_r, pitch_acc, hush)
+                                f_l, f_r, lat, x_f, raw_f, as_l, as_r, pitch_acc, hush)
         return state, RimWitnessOutput(exp_l, exp_r, f_l, f_r, tol_l, tol_r, level, as_l, as_r,
                                        mass, suspect > 0)
 

@@ -26,7 +26,8 @@ hysteresis. The comparison assumes d̂_θ does not hold the rider's torque, i.e.
 observer runs with TorqueInput.MOTOR_PLUS_RIM while the rims are valid; the tolerance
 covers rolling resistance (a few N·m). The slope estimate is φ̄ while the wheels are on the
 ground (LEVEL, SLOPE) and the slope whose gravity matches d̄_θ, asin(−d̄_θ/(m g r)), in a
-wheelie.
+wheelie; once the mass is estimated, on an uphill the smaller of the two (the casters
+lifting raise φ̄, not the ramp's gravity).
 """
 
 from __future__ import annotations
@@ -40,6 +41,10 @@ from hfmcd.errors import ParameterError
 from hfmcd.estimation._common import check_dt
 from hfmcd.estimation.operational_observer import OperationalEstimate
 from hfmcd.types import GRAVITY_M_S2, ChairModel, require_positive, require_range
+
+
+#: Confidence in the estimated mass (rim witness) from which the slope may come from gravity.
+KNOWN_MASS = 0.5
 
 
 class Situation(IntEnum):
@@ -163,8 +168,16 @@ class SituationClassifier:
             cand = Situation.WHEELIE
         ticks = min(state.candidate_ticks + 1, self._settle_ticks) if cand is state.candidate else 1
         situation = cand if ticks >= self._settle_ticks else state.situation
+        mgr = self._mgr * (1.0 + mass_offset_kg / cfg.mass_kg)
+        from_gravity = math.asin(max(-1.0, min(1.0, -df / mgr)))
         if situation is Situation.WHEELIE:
-            slope = math.asin(max(-1.0, min(1.0, -df / self._mgr)))
+            slope = from_gravity
+        elif confidence >= KNOWN_MASS and 0.0 < from_gravity < pf:
+            # the casters lifting on an uphill raise φ̄ but not the ramp's gravity: once the
+            # mass is known, the smaller of the two (a wheelie must not read as a steeper
+            # ramp, whose gravity compensation would push the wheelie further up). Downhill
+            # the larger stays: it brakes more
+            slope = from_gravity
         else:
             slope = pf
         return SituationState(situation, cand, ticks, pf, df, residual, slope, True), situation

@@ -14,6 +14,7 @@ from hfmcd.control import (
     SensorlessAssistConfig,
     TipOverConfig,
 )
+from hfmcd.control.parking import ParkingHoldConfig
 from hfmcd.core import LATERAL_TYPES, CoreConfig
 from hfmcd.estimation import ObserverConfig, SituationConfig
 from hfmcd.estimation.sensor_correction import SensorCorrection
@@ -88,6 +89,7 @@ def core_config(p: ParamSet) -> CoreConfig:
         safety=SafetyConfig(dt_s=dt, balance_pitch_rad=chair.phi0_rad, **s),
         max_torque_nm=p["limits.max_torque_nm"],
         max_torque_rate_nm_s=p["limits.max_torque_rate_nm_s"],
+        parking=ParkingHoldConfig(dt=dt, enabled=p["assist.hill_hold"]),
         correction=sensor_correction(p),
         calibrated=is_calibrated(p),
     )

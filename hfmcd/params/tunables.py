@@ -63,6 +63,7 @@ TUNABLES = Schema([
     _p("observer.dob_cutoff_rad_s", float, 50.0, 1.0, 250.0, "rad/s", "reaction torque observer cut-off g (figs. 5.6/5.7)"),
     # assist: conventional feedforward (4.2)–(4.4) -----------------------------------------
     _p("assist.default_mode", int, 0, 0, 3, "", "assist mode at start: 0 off, 1 conventional, 2 sensorless, 3 one-hand", R),
+    _p("assist.hill_hold", bool, True, None, None, "", "hands off and slow, the motors hold the chair where it stops (no creep, no roll-back on a ramp)"),
     _p("feedforward.alpha", float, 1.5, 0.0, 3.0, "", "assist ratio α: motor torque per rim torque (1.1)", L),
     _p("feedforward.alpha_max", float, 2.0, 0.1, 3.0, "", "largest assist ratio; α_max of (4.7)"),
     _p("feedforward.tau_fast_s", float, 0.08, 0.005, 2.0, "s", "assist time constant while the push rises (4.3)"),

@@ -9,10 +9,11 @@ go (docs/protocol.md, "What a motor node does"):
 
     τ = −k_p ω − k_i ∫ ω dt,     |τ| ≤ τ_max, the integral clamped so that |k_i ∫ω| ≤ τ_max
 
-With the default gains and a wheel carrying half of J_θ ≈ 9–14 kg·m², the loop's poles
-have ω_n = √(k_i / J_w) ≈ 2.4–3 rad/s and ζ = k_p / (2 √(k_i J_w)) ≈ 0.6–0.75: a rolling chair is
-brought to rest within about a second, and a 26 N·m pull per wheel (150 kg on 0.12 rad)
-is held after the wheel turned 26/40 rad, about 0.2 m. A slope steeper than the motors'
+With the default gains and a wheel carrying half of J_θ ≈ 6.5–16.5 kg·m², the loop's poles
+have ω_n = √(k_i / J_w) ≈ 3.1–5 rad/s and ζ = k_p / (2 √(k_i J_w)) ≈ 0.6–0.95: a rolling
+chair is brought to rest within about a second, and a 26 N·m pull per wheel (150 kg on
+0.12 rad) is held after the wheel turned 26/80 rad, about 0.1 m; a parked chair then stays
+at that count (the integral), with no creep. A slope steeper than the motors'
 torque can hold (τ_max per wheel) still rolls, at the speed where the saturated loop
 balances it.
 """
@@ -23,8 +24,8 @@ from dataclasses import dataclass
 
 from hfmcd.types import require_range
 
-DAMPING_KP_NM_S_RAD = 20.0
-DAMPING_KI_NM_RAD = 40.0
+DAMPING_KP_NM_S_RAD = 30.0
+DAMPING_KI_NM_RAD = 80.0
 
 
 @dataclass(frozen=True, slots=True)

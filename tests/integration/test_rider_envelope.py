@@ -9,7 +9,6 @@ the chair free to roll (DISABLED in FAULT, a free-wheeling harness in DAMPING).
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from envelope_cells import (DETECT_LIMIT_S, Cell, config, plant, run_cell,  # no
                             scenario, verdict)
 
 from hfmcd.sim.closedloop import run_closed_loop  # noqa: E402
-from hfmcd.types import AssistMode, MotorMode, SafetyState, TickInput  # noqa: E402
+from hfmcd.types import AssistMode, BusState, MotorMode, SafetyState, TickInput  # noqa: E402
 
 
 def test_a_heavy_uncommissioned_rider_pushing_on_the_level_does_not_trip() -> None:
@@ -72,27 +71,86 @@ def test_both_rims_lying_at_rest_never_drive_the_motors() -> None:
     assert max(torques) < 1.5, max(torques)
 
 
-def _nan_accel_from(at_s: float, dt: float):
+def _bus_off_from(at_s: float, dt: float):
     start = round(at_s / dt)
 
     def hook(tick: int, ti: TickInput) -> TickInput:
-        return ti if tick < start else dataclasses.replace(ti, accel_x_m_s2=math.nan)
+        return ti if tick < start else dataclasses.replace(ti, bus_state=BusState.BUS_OFF)
     return hook
 
 
 def test_a_fault_on_a_downhill_damps_and_holds_the_chair() -> None:
-    # 120 kg rolling down 0.12 rad; a non-finite input (a FAULT in any state) at 6 s. Before,
+    # 120 kg rolling down 0.12 rad; the bus goes off (a FAULT in any state) at 5 s. Before,
     # FAULT sent DISABLED: the chair free-wheeled. Now the motor nodes damp (their own speed
     # loop, modelled by the harness) and the chair comes to rest on the ramp.
     cell = Cell(ground="down", slope_rad=0.12, mass_kg=120.0, commissioned=True)
     cfg = config(cell)
     modes, speeds = [], []
     for s in run_closed_loop(scenario(cell), cfg, AssistMode.CONVENTIONAL, plant_params=plant(cell),
-                             duration_s=12.0, tick_hook=_nan_accel_from(6.0, cfg.dt)):
-        if s.truth.t_s > 6.05:
+                             duration_s=12.0, tick_hook=_bus_off_from(5.0, cfg.dt)):
+        if s.truth.t_s > 5.01:
             assert s.output.safety.state == SafetyState.FAULT
             modes.append(s.output.motor_mode)
             speeds.append(abs(s.truth.speed_m_s))
     assert set(modes) == {MotorMode.DAMPING}
     assert speeds[-1] < 0.05, speeds[-1]          # at rest on the ramp, held
     assert max(speeds) < 1.2                      # never ran away
+
+
+def test_a_gyro_glitch_the_encoders_contradict_does_not_stop_the_chair() -> None:
+    # 1 rad/s for 100 ms on level ground: before, ESTOP latched in 3 of 3 runs
+    for mass in (40.0, 150.0):
+        r = run_cell(Cell(fault="gyro_impulse", mass_kg=mass))
+        assert not r.trips, r.trips
+        assert r.final_state == "ACTIVE"
+
+
+def test_a_real_tip_back_still_stops_the_assist() -> None:
+    # 45 N·m a hand in 0.35 s, leaning back: more than the motors can counter
+    r = run_cell(Cell(fault="tip_hard"))
+    assert any(s == "ESTOP" and "tip-over zone" in why for _, s, why in r.trips), r.trips
+
+
+def test_a_balanced_wheelie_withholds_the_assist_instead_of_latching_estop() -> None:
+    r = run_cell(Cell(fault="wheelie"))
+    assert not r.trips, r.trips
+    assert r.peak_pitch_rad > 0.15          # the rider did balance a wheelie
+
+
+@pytest.mark.parametrize("mass", [60.0, 120.0])
+def test_a_hard_push_on_a_ramp_does_not_tip_the_chair(mass: float) -> None:
+    # the stated push limit, 20 N·m a hand, on 0.1 rad
+    r = run_cell(Cell(ground="up", slope_rad=0.1, mass_kg=mass, peak_nm=20.0))
+    assert not r.tipped, r.peak_pitch_rad
+    assert not r.trips, r.trips
+
+
+def test_climbing_a_steep_ramp_with_a_heavy_uncommissioned_rider_does_not_trip() -> None:
+    # before: the rim check removed a 100 kg gravity from a 150 kg chair: SAFE_STOP, FAULT
+    r = run_cell(Cell(ground="up", slope_rad=0.08, mass_kg=120.0))
+    assert not r.trips, r.trips
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("slope", [0.05, -0.05])
+def test_a_chair_parked_on_a_ramp_stays_parked(slope: float) -> None:
+    """Hands off for 10 min on 0.05 rad, the assist ACTIVE: the hill-hold (the nodes' own
+    speed loop, hfmcd.control.parking) keeps it within 5 mm and 0.5° once it is held (the
+    first 5 s: arming, and the hold taking the slope's pull, 0.1 m of wheel travel at most)."""
+    import math
+
+    from hfmcd.sim.rider import HandsOff
+    from hfmcd.sim.scenarios import Course, Scenario, Segment
+
+    cell = Cell()
+    cfg = config(cell)
+    sc = Scenario("parked", 600.0, Course((Segment(500.0, along_slope_rad=slope),)), HandsOff(), seed=5)
+    held = []
+    for s in run_closed_loop(sc, cfg, AssistMode.CONVENTIONAL, plant_params=plant(cell)):
+        assert s.output.safety.state in (SafetyState.STANDBY, SafetyState.ACTIVE)
+        if s.truth.t_s > 5.0:
+            held.append((s.truth.distance_m, s.truth.heading_rad))
+    d = [x for x, _ in held]
+    h = [y for _, y in held]
+    assert max(d) - min(d) < 0.005
+    assert max(h) - min(h) < math.radians(0.5)
