@@ -77,7 +77,7 @@ class TipOverConfig:
     beta_s: float = 0.28
     phi0_rad: float = _CHAIR.phi0_rad
     guard_band_rad: float = 0.02
-    protect_margin_rad: float = 0.05
+    protect_margin_rad: float = 0.02
     protect_lookahead_s: float = 0.25
     protect_gain_nm_rad: float = 600.0
     protect_max_nm: float = 50.0

@@ -239,12 +239,16 @@ class RimWitness:
                 s_l = _cusum(s_l, abs(f_l), tol_l, c.dt)
                 s_r = _cusum(s_r, abs(f_r), tol_r, c.dt)
             if not quiet and suspect == 0 and max(s_l, s_r) < 0.25 * c.budget_nm_s:
+                even = abs(rim_l - rim_r) < c.tol_nm      # hands off, or pushing both alike
                 # learned only from what no lie explains better: not while a rim is suspect
                 # or a disagreement accumulates.
                 # A camber's pull turns the chair: equal and opposite on the two wheels'
                 # observers, slow, and bounded by what a slope can do
-                lat += self._lat_gain * 0.5 * (e_r - e_l)
-                lat = min(max(lat, -c.lateral_nm), c.lateral_nm)
+                # — learned only while the rims are alike: one rim stuck under a push would
+                # look like a camber otherwise
+                if even:
+                    lat += self._lat_gain * 0.5 * (e_r - e_l)
+                    lat = min(max(lat, -c.lateral_nm), c.lateral_nm)
                 xs = x_f
                 lam = self._lam * min(1.0, xs * xs / self._exc2)
                 if lam > 0.0:

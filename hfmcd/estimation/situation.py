@@ -75,8 +75,8 @@ class SituationConfig:
     match_abs_nm: float = 6.0         # N·m, covers rolling resistance
     mass_low: float = 0.55            # implied mass range, in units of mass_kg
     mass_high: float = 2.2
-    mass_low_known: float = 0.8       # the same once the mass is estimated (units of the estimate)
-    mass_high_known: float = 1.3
+    mass_low_known: float = 0.6       # the same once the mass is estimated (units of the estimate)
+    mass_high_known: float = 1.6
     settle_s: float = 0.5             # s a candidate must persist
 
     def __post_init__(self) -> None:

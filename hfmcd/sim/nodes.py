@@ -386,9 +386,11 @@ class MotorNode(SimNode):
         self.state = state
         self.latched_at_ns = t_ns
         if state == MotorState.TIMEOUT_LATCHED:
-            # the daemon fell silent, the motor is sound: hold the chair (module docstring)
+            # the daemon fell silent, the motor is sound: hold the chair (module docstring);
+            # a hold already running goes on where it was
+            if self.mode != MotorMode.DAMPING:
+                self._hold_t_ns = None
             self.mode = MotorMode.DAMPING
-            self._hold_t_ns = None
             self._damp(t_ns, self.source.sample(t_ns).wheel_rate_rad_s(self.side))
         else:
             self.mode = MotorMode.DISABLED

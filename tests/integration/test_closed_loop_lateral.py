@@ -27,11 +27,11 @@ def runs() -> dict[str, ex.Lateral]:
 
 def test_without_lateral_control_the_chair_turns_downhill(runs) -> None:
     """Casters carry no cornering force (§4.3.1): nothing holds the heading, the chair
-    turns right (downhill) until it runs down the fall line (more than 45° in 10 m) and the
-    downhill-overspeed interlock stops the assist."""
+    turns right (downhill) until it runs down the fall line (more than 45° in 10 m); there
+    the core's descent brake holds it below the downhill stop, which does not fire."""
     r = runs["none"]
     assert r.heading_change_rad < -math.radians(45.0)
-    assert r.safe_stop
+    assert not r.safe_stop
 
 
 def test_position_type_holds_the_heading(runs) -> None:

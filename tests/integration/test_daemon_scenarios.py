@@ -92,7 +92,8 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
         assert ON_GROUND[name](d.chair.sim.truth()), d.chair.sim.truth()
     cmd = rec.by_tick("/command")
     # no torque outside ACTIVE and DEGRADED (STANDBY, FAULT, ESTOP) but the assist ramping
-    # out in SAFE_STOP (the shutdown's controlled stop): there within its scale of the limit
+    # out in SAFE_STOP (the shutdown's controlled stop): there within its scale of the limit,
+    # but for braking (against the motion), which no derate or stop withdraws
     for out in d.outputs:
         c = cmd[out.tick]
         assert c["motor_mode"] == out.motor_mode.name, out.tick
@@ -100,7 +101,9 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
             continue
         assert st[out.tick] == "SAFE_STOP", out.tick
         bound = out.safety.assist_scale * MAX_TORQUE_NM
-        assert abs(c["torque_l_nm"]) <= bound and abs(c["torque_r_nm"]) <= bound, out.tick
+        v = out.estimate.velocity_m_s
+        for tq in (c["torque_l_nm"], c["torque_r_nm"]):
+            assert tq * v < 0.0 or abs(tq) <= bound, out.tick
 
     pushed = [k for k in pushes(rec, PUSH_NM_OF.get(name, PUSH_NM)) if st[k] == "ACTIVE"]
     if name == "standstill":
@@ -112,6 +115,11 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
     ticks = rec.by_tick("/tick")
     rider = sum(ticks[k]["rim_torque_l_nm"] + ticks[k]["rim_torque_r_nm"] for k in pushed)
     motor = sum(cmd[k]["torque_l_nm"] + cmd[k]["torque_r_nm"] for k in pushed)
+    if name == "wheelie":
+        # a balanced wheelie withholds the assist (docs/safety.md): the motors add nothing to
+        # the rider's lift, and the tip-over counter-torque may push the wheels back
+        assert motor <= 0.0 < rider
+        return
     assert motor > MIN_ASSIST_RATIO * rider > 0
 
 

@@ -1,5 +1,5 @@
 """Signals to `hfmcd run --sim` (a real subprocess). SIGTERM, SIGINT, SIGHUP and SIGQUIT
-stop the assist under control (SAFE_STOP, no torque), DISABLED goes to both motors, the
+stop the assist under control (SAFE_STOP, no torque), DAMPING goes to both motors, the
 record is finished (readable to its end, with its closing metadata), the control socket is
 removed and the daemon exits 0; SIGUSR1, SIGUSR2, SIGPIPE, SIGALRM and the others of
 hfmcd.runtime.signals leave it running.
@@ -71,7 +71,7 @@ def wait_for(lines: queue.Queue[str], text: str, seen: list[str]) -> None:
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT])
-def test_a_signal_stops_the_assist_disables_the_motors_finishes_the_record_and_exits_0(tmp_path, signum):
+def test_a_signal_stops_the_assist_damps_the_motors_finishes_the_record_and_exits_0(tmp_path, signum):
     proc, lines = start(tmp_path)
     seen: list[str] = []
     try:
@@ -113,9 +113,10 @@ def test_a_signal_stops_the_assist_disables_the_motors_finishes_the_record_and_e
             # + 0.005 N·m: half the frame's 0.01 N·m step (DBC TorqueCmd_L_Torque), the frame's rounding
             assert k < ramp and abs(c.torque_nm) <= (1.0 - k / ramp) * limit_nm + 0.005, (k, c)
     last_two = commands[-2:]
-    assert [c.mode for _, c in last_two] == [MotorMode.DISABLED] * 2
+    # the last commands: DAMPING, the nodes hold the chair (never free-wheeling on a slope)
+    assert [c.mode for _, c in last_two] == [MotorMode.DAMPING] * 2
     assert {int(c.side) for _, c in last_two} == {0, 1}
-    # every period of the run is in the record, up to the DISABLED commands
+    # every period of the run is in the record, up to the last commands
     ticks = [d["tick"] for d in rec.data("/tick")]
     assert ticks == list(range(len(ticks))) and ticks[-1] > stop["tick"]
 

@@ -45,7 +45,8 @@ def test_estimates_stay_bounded_when_a_starved_loop_sees_its_nodes_stale_for_lon
         tail = outs[-1]
         # the stale motors stopped the assist, and the overruns latched a fault; no torque since
         assert tail.safety.state == SafetyState.FAULT
-        assert tail.motor_mode == MotorMode.DISABLED and tail.torque_l_nm == tail.torque_r_nm == 0.0
+        # (the motors damp: a silent node and a starved loop are not a failed motor path)
+        assert tail.motor_mode == MotorMode.DAMPING and tail.torque_l_nm == tail.torque_r_nm == 0.0
         rec = d.record()
         states = [s for s in rec.data("/state") if s["tick"] >= k0]
         assert len(states) >= 8 * 503

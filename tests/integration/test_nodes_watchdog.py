@@ -164,7 +164,7 @@ def test_health_reports_the_latch_at_10_hz() -> None:
 
 
 def test_damping_opposes_the_wheel_speed() -> None:
-    rig = Rig(damping_nm_s_rad=3.0)
+    rig = Rig(damping_nm_s_rad=3.0, hold_nm_rad=0.0)      # the proportional part alone
     rig.source.set(wheel_rate_l_rad_s=2.0)
     rig.tick([rig.cmd(MotorMode.DAMPING)])
     assert rig.node.state == MotorState.DAMPING
@@ -204,3 +204,27 @@ def test_health_fault_bits_from_thresholds() -> None:
     d = rig.daemon.decode(*f)
     assert d.sample.fault_bits == MotorFault.OVERTEMPERATURE | MotorFault.UNDERVOLTAGE  # type: ignore[union-attr]
     assert d.sample.temperature_c == pytest.approx(85.0)  # type: ignore[union-attr]
+
+
+def test_damping_holds_the_wheel_where_it_stopped() -> None:
+    # the integral of the speed loop (hfmcd.sim.damping): a wheel turned forward since DAMPING
+    # began is pushed back, though it turns no more
+    rig = Rig(damping_nm_s_rad=0.0, hold_nm_rad=50.0)
+    rig.source.set(wheel_rate_l_rad_s=1.0)
+    rig.tick([rig.cmd(MotorMode.DAMPING)])
+    for k in range(1, 41):                       # 80 ms at 1 rad/s: 0.08 rad turned
+        rig.tick([rig.daemon.encode(Sync(k % 256))])
+    rig.source.set(wheel_rate_l_rad_s=0.0)
+    rig.tick([rig.daemon.encode(Sync(41))])
+    # 50 N·m/rad × 0.08 rad; 2.5 %: one period of the integral either way (its first step has dt 0)
+    assert rig.source.applied_torque_nm[Side.L] == pytest.approx(-4.0, rel=0.025)
+
+
+def test_a_watchdog_timeout_damps_instead_of_letting_go() -> None:
+    rig = Rig(damping_nm_s_rad=3.0, hold_nm_rad=0.0)
+    rig.command_for(50 * MS)
+    rig.run_until_zero()                         # the daemon fell silent: the commanded torque goes
+    assert rig.node.state == MotorState.TIMEOUT_LATCHED
+    rig.source.set(wheel_rate_l_rad_s=2.0)       # and the chair rolls: the node brakes it
+    rig.tick([rig.daemon.encode(Sync(1))])
+    assert rig.source.applied_torque_nm[Side.L] == pytest.approx(-6.0)

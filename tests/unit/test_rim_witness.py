@@ -59,7 +59,9 @@ def test_the_time_to_trip_shortens_as_the_disagreement_grows() -> None:
         else:
             times.append(math.inf)
     assert times == sorted(times, reverse=True) and len(set(times)) == 4, times
-    assert times[0] > 0.5 / DT                     # a 50 % excess over the 6 N·m tolerance: not at once
+    # 9 N·m, a 50 % excess over the 6 N·m tolerance: (3 N·m × 1.5) a second against the 0.8 N·m·s
+    # budget is 0.18 s once the 0.2 s ramp is up; not at once
+    assert times[0] > 0.25 / DT
 
 
 def test_small_disagreements_are_tolerated_for_ever() -> None:
