@@ -48,6 +48,9 @@ def matrix(quick: bool) -> list[Cell]:
             for hands in ("both", "left", "right"):
                 mode = "conventional" if hands == "both" else "one_hand"
                 cells.append(replace(base, mass_kg=mass, peak_nm=peak, hands=hands, mode=mode))
+    for mass in (60.0, 120.0):
+        for slope in (0.08, 0.10):
+            cells.append(replace(base, ground="up", slope_rad=slope, mass_kg=mass, peak_nm=20.0))
     for mode in ("conventional", "sensorless"):
         for ground, slope in (("level", 0.0), ("up", 0.08), ("down", 0.08)):
             cells.append(replace(base, mode=mode, ground=ground, slope_rad=slope))

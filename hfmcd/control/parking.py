@@ -9,8 +9,10 @@ chair neither creeps on the level (the noise and bias of the estimates the assis
 nor rolls back on a ramp.
 
 The chair is *parked* once both rims have been hands-off (|τ_rim| ≤ ``hands_off_nm``) for
-``settle_s`` while it moves slower than ``speed_m_s`` (coasting to a stop on the level, or
-rolling back on a ramp: the hold brings it to rest). It is released in the period a rim
+``settle_s`` while it moves slower than ``speed_m_s``: coasting to a stop, resting between
+two strokes up a ramp, rolling back on one. The hold brings it to rest. A chair let roll
+faster (over a crest, down a ramp) is left to roll: the attenuation and the descent brake
+hold its speed. It is released in the period a rim
 torque exceeds ``release_nm`` (the rider takes the rims) or the chair is pushed faster than
 ``release_speed_m_s`` (a helper pushing it). Only where the rims are read: the sensorless
 assist has no hands-off to see.
@@ -55,7 +57,8 @@ class ParkingHoldState(NamedTuple):
 
 
 class ParkingHold:
-    """``step(state, rim_l_nm, rim_r_nm, speed_m_s, rims_ok) -> (state, parked)``."""
+    """``step(state, rim_l_nm, rim_r_nm, speed_m_s, rims_ok) -> (state, parked)``; speed
+    forward positive."""
 
     def __init__(self, config: ParkingHoldConfig) -> None:
         self.config = config

@@ -37,7 +37,7 @@ back, in proportion to the excess, up to ``protect_max_nm`` (both wheels togethe
     τ_p = −min(K_p · max(0, φ̂ + T_p φ̇ − (φ0 − m_p)), τ_p,max)
 
 It brings the casters down — a balanced wheelie included: with the assist on, a wheelie
-is lowered, not held — and it acts before the ESTOP zone (φ0 plus ``safety.tip_margin_rad``,
+is lowered, not held (the assist itself is withheld in a wheelie) — and it acts before the ESTOP zone (φ0 plus ``safety.tip_margin_rad``,
 predicted), which keeps it going (docs/safety.md). It drives the chair backwards, so it
 fades out between ``protect_speed_m_s`` and 1.5 × that backwards: a chair that rests on its
 anti-tip wheels is not driven away on them.
@@ -77,7 +77,7 @@ class TipOverConfig:
     beta_s: float = 0.28
     phi0_rad: float = _CHAIR.phi0_rad
     guard_band_rad: float = 0.02
-    protect_margin_rad: float = 0.02
+    protect_margin_rad: float = 0.05
     protect_lookahead_s: float = 0.25
     protect_gain_nm_rad: float = 600.0
     protect_max_nm: float = 50.0

@@ -337,14 +337,14 @@ def run_daemon(opt: DaemonOptions) -> RunSummary:
         session = Session(opt)
         try:
             opt = session.options
+            realtime = session.chair is None or opt.sim_realtime
             service = ControlService.attach(session, socket_path=opt.socket_path,
                                             etc_params=opt.etc_params or opt.params,
                                             state_dir=Path(opt.state_dir) if opt.state_dir else None,
-                                            notifier=notifier)
+                                            notifier=notifier, inline_builds=not realtime)
         except BaseException:
             session.close()
             raise
-        realtime = session.chair is None or opt.sim_realtime
         rt = apply_realtime(opt.realtime) if realtime else None
         wall0, cpu0 = time.monotonic(), time.process_time()
         try:

@@ -266,7 +266,9 @@ class ParamChanges:
     """
 
     def __init__(self, current: Callable[[], ParamSet], swap: Callable[[Built], int], *,
-                 build: Callable[[ParamSet], Core] = default_build, name: str = "hfmcd-rebuild") -> None:
+                 build: Callable[[ParamSet], Core] = default_build, name: str = "hfmcd-rebuild",
+                 inline: bool = False) -> None:
+        self._inline = inline             # build in the loop thread: a simulated clock has no period to miss
         self._current = current
         self._swap = swap
         self._build = build
@@ -321,10 +323,19 @@ class ParamChanges:
             batch.append(c)
             if c.may_restart(base):
                 break                      # one restart per batch, last (module docstring)
-        if self._worker is None:
-            self._worker = CooperativeWorker(self._name)
         self._batch = batch
         self.counters["batches"] += 1
+        if self._inline:
+            job = Job(build_batch, (base, batch, self._build))
+            try:
+                job.result = build_batch(base, batch, self._build)
+            except Exception as exc:  # noqa: BLE001 - answered as the worker's would be
+                job.error = exc
+            job.done = True
+            self._job = job
+            return
+        if self._worker is None:
+            self._worker = CooperativeWorker(self._name)
         self._job = self._worker.submit(build_batch, base, batch, self._build)
 
     def _put_in_force(self, built: Built, in_standby: bool) -> None:

@@ -104,7 +104,8 @@ class ControlService:
     def __init__(self, loop: ControlLoop, server_factory: Callable[[Any], ControlServer] | None, *,
                  params: ParamSet, etc_params: ParamSet, state_dir: Path | None,
                  params_path: Path | None, notifier: Notifier | None, recorder: Any,
-                 budget_requests: int, core_builder: Callable[[ParamSet], Core] = default_build) -> None:
+                 budget_requests: int, core_builder: Callable[[ParamSet], Core] = default_build,
+                 inline_builds: bool = False) -> None:
         self.loop = loop
         self.params = params
         self.etc_params = etc_params
@@ -130,7 +131,7 @@ class ControlService:
         self._resets: list[tuple[int, PendingReply]] = []
         self._jobs: list[tuple[Future[Any], Callable[[Future[Any]], None]]] = []
         self._worker: ThreadPoolExecutor | None = None
-        self.changes = ParamChanges(lambda: self.params, self._swap, build=core_builder)
+        self.changes = ParamChanges(lambda: self.params, self._swap, build=core_builder, inline=inline_builds)
         self._handlers: dict[str, Callable[[Request, Peer], Any]] = {
             "status": self._status, "param.list": self._param_list,
             "param.get": lambda req, _p: param_get(self.params, req.args["name"]),
@@ -155,7 +156,7 @@ class ControlService:
                notifier: Notifier | None, params_path: Path | None = None,
                socket_group: str | int | None = "hfmcd", peer_lookup: PeerLookup | None = None,
                budget_requests: int = 4, core_builder: Callable[[ParamSet], Core] = default_build,
-               **server_options: Any) -> ControlService:
+               inline_builds: bool = False, **server_options: Any) -> ControlService:
         """Open the control socket at ``socket_path`` (None: none, sd_notify only) and hook
         into ``session.loop``.
 
@@ -164,6 +165,8 @@ class ControlService:
         rider profiles live; None refuses those commands. ``notifier``: sd_notify, or None.
         ``socket_group``, ``peer_lookup`` and ``server_options`` go to :class:`ControlServer`.
         ``core_builder``: params -> Core, run in the builder thread (tests slow or fail it).
+        ``inline_builds``: build in the loop thread instead — for a simulated clock, which has
+        no real period to miss, and where a busy loop would starve the builder thread.
         Raises SocketInUse when another daemon serves the path.
         """
         def server(handler: Any) -> ControlServer:
@@ -176,7 +179,8 @@ class ControlService:
                   state_dir=Path(state_dir) if state_dir is not None else None,
                   params_path=Path(params_path) if params_path is not None else None,
                   notifier=notifier, recorder=getattr(session, "recorder", None),
-                  budget_requests=budget_requests, core_builder=core_builder)
+                  budget_requests=budget_requests, core_builder=core_builder,
+                  inline_builds=inline_builds)
         if svc.server is not None:
             svc.server.open()
         session.loop.on_tick = svc.on_tick

@@ -56,8 +56,11 @@ SLOPE_RAD = 0.05
 
 def config(changes: Mapping[str, Any] | None = None) -> CoreConfig:
     """The CoreConfig of the default parameters with ``changes`` (validated by the schema),
-    calibrated as the simulated chair is (:mod:`hfmcd.sim.truth`)."""
-    return core_config(with_simulated_calibration(default_params()).with_changes(dict(changes or {})))
+    calibrated as the simulated chair is (:mod:`hfmcd.sim.truth`). The hill-hold is off:
+    these runs reproduce the dissertation's controllers, whose figures (a roll-back of
+    r d/(B + B_d), fig. 4.9) have none; ``{"assist.hill_hold": True}`` puts it back."""
+    base = with_simulated_calibration(default_params()).with_changes({"assist.hill_hold": False})
+    return core_config(base.with_changes(dict(changes or {})))
 
 
 def after_startup(pattern: RiderPattern, start_s: float = HOLD_S) -> RiderPattern:

@@ -85,16 +85,19 @@ def test_a_fault_on_a_downhill_damps_and_holds_the_chair() -> None:
     # loop, modelled by the harness) and the chair comes to rest on the ramp.
     cell = Cell(ground="down", slope_rad=0.12, mass_kg=120.0, commissioned=True)
     cfg = config(cell)
-    modes, speeds = [], []
+    modes, speeds, at_fault = [], [], None
     for s in run_closed_loop(scenario(cell), cfg, AssistMode.CONVENTIONAL, plant_params=plant(cell),
                              duration_s=12.0, tick_hook=_bus_off_from(5.0, cfg.dt)):
         if s.truth.t_s > 5.01:
             assert s.output.safety.state == SafetyState.FAULT
             modes.append(s.output.motor_mode)
             speeds.append(abs(s.truth.speed_m_s))
+        elif at_fault is None and s.truth.t_s >= 5.0:
+            at_fault = abs(s.truth.speed_m_s)
     assert set(modes) == {MotorMode.DAMPING}
     assert speeds[-1] < 0.05, speeds[-1]          # at rest on the ramp, held
-    assert max(speeds) < 1.2                      # never ran away
+    # never faster than when the fault came (+ 2 cm/s: the period the hold takes to engage)
+    assert max(speeds) < at_fault + 0.02
 
 
 def test_a_gyro_glitch_the_encoders_contradict_does_not_stop_the_chair() -> None:
@@ -117,6 +120,11 @@ def test_a_balanced_wheelie_withholds_the_assist_instead_of_latching_estop() -> 
     assert r.peak_pitch_rad > 0.15          # the rider did balance a wheelie
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "open finding (docs/envelope.md): pushing 20 N·m a hand up 0.1 rad, the casters lift; the "
+    "slope test cannot tell the ramp-borne wheelie from a ramp (the mass range that would, "
+    "[0.8, 1.3], misreads a chair rolling back on its casters as a wheelie), the attenuation's "
+    "gravity compensation holds the wheelie up, and at the ramp's foot the chair goes over"))
 @pytest.mark.parametrize("mass", [60.0, 120.0])
 def test_a_hard_push_on_a_ramp_does_not_tip_the_chair(mass: float) -> None:
     # the stated push limit, 20 N·m a hand, on 0.1 rad

@@ -49,12 +49,12 @@ def test_json_of_every_shipped_scenario(capsys, name):
     # every shipped scenario arms at rest on level ground at 1.0 s (safety.startup_s)
     assert d["transitions"][0]["state"] == "ACTIVE" and d["transitions"][0]["t_s"] == 1.0
     # the run is the scenario's (or the cut), then the controlled stop of at most 5 s and
-    # the period that sends DISABLED (2 ms; 0.01 s allows five)
+    # the period that sends the last commands (2 ms; 0.01 s allows five)
     end = 20.0 if whole else cut
     assert end <= d["simulated_s"] <= end + 5.0 + 0.01
-    # the wheelie's rider lifts the casters to the balance point by 2.5 s and overshoots it
-    # (0.208 rad against φ0 = 0.1998 rad): past φ0 counts as tipped, the edge of falling back
-    assert d["tipped"] == (name == "wheelie"), d["peak_pitch_rad"]
+    # past φ0 counts as tipped, the edge of falling back; the wheelie too stays short of its balance point: the assist is withheld in a wheelie
+    # and the tip-over counter-torque acts just before φ0 (docs/safety.md)
+    assert not d["tipped"], d["peak_pitch_rad"]
     assert d["freewheel_on_slope_s"] == 0.0
     if whole:
         # seated hands off for 20 s, assisted: the chair stands (seeded run: the assist's
@@ -148,9 +148,10 @@ def test_freewheeling_on_a_slope_is_counted_only_with_the_motors_disabled(capsys
     # down (> 4 s)
     assert 4.0 < off["freewheel_on_slope_s"] < 5.0, off
     on = run_json(capsys, "--sim", str(path))
-    # assisted, the motors are in TORQUE the whole way down, then DAMPING in the controlled
-    # stop: held all along, none counts (the chair went further: 6.3 m against 3.8 m)
-    assert on["freewheel_on_slope_s"] == 0.0 and on["distance_m"] > off["distance_m"], on
+    # assisted, the motors are in TORQUE the whole way down (the attenuation holds the speed
+    # the rider left it at, fig. 4.10), then DAMPING in the controlled stop: held all along,
+    # none counts; and it did go down the ramp (the crest is at 0.6 m)
+    assert on["freewheel_on_slope_s"] == 0.0 and on["distance_m"] > 2.0, on
 
 
 def test_a_long_rider_and_commissioned_chair_run(capsys, tmp_path):

@@ -201,5 +201,6 @@ def pushing(s: Served) -> None:
     """Armed, and the rider in a push stroke that the assist answers with more than 5 N·m a
     wheel (the level scenario's strokes peak at 18 N·m on each rim, α = 1.5)."""
     s.armed()
-    s.until(lambda o: o.safety.state == SafetyState.ACTIVE and o.torque_l_nm > 5.0 and o.torque_r_nm > 5.0,
-            3.0, "an assisted push stroke")
+    # the feedforward itself above 8 N·m a wheel: its lagged rim torque x above 5 N·m (α = 1.5)
+    s.until(lambda o: o.safety.state == SafetyState.ACTIVE and o.contributions.feedforward_l_nm > 8.0
+            and o.contributions.feedforward_r_nm > 8.0, 3.0, "an assisted push stroke")
