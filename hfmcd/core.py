@@ -45,7 +45,7 @@ from contextlib import contextmanager
 from functools import lru_cache
 from typing import Any, NamedTuple
 
-from hfmcd.control.parking import ParkingHold, ParkingHoldConfig
+from hfmcd.control.parking import ParkingHold, ParkingHoldConfig, ParkingHoldState
 from hfmcd.control import (
     FeedforwardAssist,
     FeedforwardConfig,
@@ -79,8 +79,8 @@ from hfmcd.estimation import (
     counts_to_rad,
 )
 from hfmcd.estimation.encoder import EncoderUnwrapperState
-from hfmcd.estimation.gyro_check import GyroCheck, GyroCheckConfig
-from hfmcd.estimation.rim_witness import RimWitness, RimWitnessConfig
+from hfmcd.estimation.gyro_check import GyroCheck, GyroCheckConfig, GyroCheckState
+from hfmcd.estimation.rim_witness import RimWitness, RimWitnessConfig, RimWitnessState
 from hfmcd.estimation.sensor_correction import SensorCorrection
 from hfmcd.safety import SafetyConfig, SafetyDecision, SafetyInputs, SafetyMonitor, advance_staleness
 from hfmcd.safety.inputs import NEVER_SEEN
@@ -243,9 +243,9 @@ class CoreState(NamedTuple):
     last_lateral_nm: float
     last_limited: bool
     mode: AssistMode          # the mode whose controller states are live
-    witness: tuple            # the rim witness (mass estimate, disagreement sums)
-    gyro_check: tuple         # the last plausible gyro reading
-    parking: tuple            # the hill-hold (hands-off time, parked)
+    witness: RimWitnessState  # the rim witness (mass estimate, disagreement sums)
+    gyro_check: GyroCheckState   # the last plausible gyro reading
+    parking: ParkingHoldState    # the hill-hold (hands-off time, parked)
 
 
 class Core:

@@ -119,7 +119,7 @@ class RimWitnessState(NamedTuple):
     raw_f: float = 0.0
     follow_l: float = 0.0       # last period's torques the assist acted on (the observers' input)
     follow_r: float = 0.0
-    pitch_acc: DisturbanceObserverState | None = None   # φ̈ through Q(s)
+    pitch_acc: DisturbanceObserverState = DisturbanceObserverState()   # φ̈ through Q(s)
     quiet: int = 0              # periods left in which nothing accumulates
 
 

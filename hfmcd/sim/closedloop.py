@@ -91,10 +91,10 @@ def run_closed_loop(scenario: Scenario, config: CoreConfig, mode: AssistMode, *,
         if tick_hook is not None:
             ti = tick_hook(tick, ti)
         state, out = core.step(state, ti)
-        mode = out.motor_mode if assist else MotorMode.DISABLED
-        if mode == MotorMode.TORQUE:
+        motor_mode = out.motor_mode if assist else MotorMode.DISABLED
+        if motor_mode == MotorMode.TORQUE:
             cmd_l, cmd_r = out.torque_l_nm, out.torque_r_nm
-        elif mode == MotorMode.DAMPING:
+        elif motor_mode == MotorMode.DAMPING:
             # what the motor nodes do on their own (hfmcd.sim.damping): hold the wheels
             if mode_applied != MotorMode.DAMPING:
                 held_l = held_r = 0.0
@@ -102,7 +102,7 @@ def run_closed_loop(scenario: Scenario, config: CoreConfig, mode: AssistMode, *,
             held_r, cmd_r = hold.step(held_r, truth.theta_dot_r_rad_s, config.dt)
         else:
             cmd_l = cmd_r = 0.0
-        mode_applied = mode
+        mode_applied = motor_mode
         readings = sim.step(cmd_l, cmd_r)
         truth = sim.truth()
         yield LoopSample(ti, out, truth)
