@@ -9,15 +9,13 @@ no *time* is a benchmark, bench/loop.py, not a test.)
 
 from __future__ import annotations
 
-import contextlib
 import os
 import resource
 import signal
-import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from tmpfs_support import tmpfs
 from test_daemon_support import Drive
 
 from hfmcd.record import open_record
@@ -70,23 +68,8 @@ def test_a_file_where_the_directory_should_be(tmp_path, reference):
     assert "fault:" in s.text()
 
 
-@contextlib.contextmanager
-def tiny_tmpfs(path: Path, size: str = "64k") -> Iterator[Path]:
-    path.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield path
-    finally:
-        subprocess.run(["umount", "-l", str(path)], check=False)
-
-
 def test_a_full_disk(tmp_path, reference):
-    with tiny_tmpfs(tmp_path / "full") as full:
+    with tmpfs(tmp_path / "full", "64k") as full:
         d = drive_with(full)
         files = sorted(full.glob("*.mcap"))
         # the cut-off file keeps its complete chunks and reads without an exception

@@ -4,34 +4,18 @@ there is space. (Mounting needs root; elsewhere these tests are skipped.)"""
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
-import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from tmpfs_support import tmpfs
 
 from hfmcd.record import Recorder, RecorderConfig, open_record
 from hfmcd.record.config import KIB
 from hfmcd.record.writer import RecordWriter
-
-
-@contextlib.contextmanager
-def tmpfs(path: Path, size: str = "512k") -> Iterator[Path]:
-    path.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield path
-    finally:
-        subprocess.run(["umount", "-l", str(path)], check=False)
 
 
 def fill(directory: Path) -> Path:
