@@ -160,21 +160,3 @@ def test_ten_minutes_of_standstill_through_the_core(standstill) -> None:
     minute = lambda x: x[: len(x) // 60 * 60].reshape(-1, 60).mean(axis=1)     # noqa: E731
     drift = minute(rows[:, 4]) - r * per_bias[0] * minute(residual)
     assert np.abs(drift).max() < 5e-4
-
-
-@pytest.mark.slow
-def test_the_chair_stays_where_it_was_parked(standstill) -> None:
-    """A seated, hands-off rider on level ground with the assist ACTIVE: the chair must not
-    move by itself. Before the hill-hold (hfmcd.control.parking) the assist's noise torques
-    dithered the counts, the gyro-bias calibration stopped, and the attenuation and lateral
-    feedback crept the chair 6.8 cm and 14.8° in 10 min. Over 10 minutes now: within 5 mm
-    and 0.5° (a count is 0.46 mm of travel; both well below what a rider notices), and no
-    command above the rolling resistance that holds a wheel, c_w N_w r = 0.008 · 447 N ·
-    0.3 m = 1.07 N·m."""
-    import numpy as np
-
-    _, rows, _ = standstill
-    x, y, psi = rows[:, 8], rows[:, 9], rows[:, 10]
-    assert np.hypot(x, y).max() < 0.005
-    assert np.abs(psi).max() < math.radians(0.5)
-    assert rows[rows[:, 0] > 1.0, 1].max() < 1.07

@@ -126,13 +126,19 @@ def test_scenario_arms_assists_and_records_everything(drive, name):
 @pytest.mark.slow
 def test_the_whole_tour_is_assisted_from_arming_to_its_end(drive):
     """All 118 s of the tour (level, up, down, cross slope, one-hand, wheelie) in one run:
-    ACTIVE in every period from arming to the end, no safety event (its riders hold speeds
-    below the limits; part by part in tests/integration/test_closed_loop_tour.py). Stops at
-    the first period in another state."""
+    no trip from arming to the end, ACTIVE in every period before the wheelie (its riders
+    hold speeds below the limits; part by part in tests/integration/test_closed_loop_tour.py).
+    In the wheelie (from 98 s) the assist is withheld and the tip-over counter-torque lowers
+    the body, which the simulated rider's stiff balancing answers by driving the chair into
+    the overspeed derate: DEGRADED may come there. Stops at the first period in a state it
+    must not be in."""
     d = drive("tour", record=False, shutdown_max_s=0.2)
     d.armed()
-    out = d.until(lambda o: o.safety.state != SafetyState.ACTIVE or d.chair.done,
-                  SCENARIOS["tour"].duration_s + 1.0, "the end of the tour")
+
+    def wrong(o) -> bool:
+        allowed = (SafetyState.ACTIVE, SafetyState.DEGRADED) if o.tick * d.period_s >= 98.0 else (SafetyState.ACTIVE,)
+        return o.safety.state not in allowed
+    out = d.until(lambda o: wrong(o) or d.chair.done, SCENARIOS["tour"].duration_s + 1.0, "the end of the tour")
     assert d.chair.done, f"{out.safety.state.name} at {out.tick * d.period_s:.2f} s: {out.safety.reason}"
     camber_end = sum(g.length_m for g in SCENARIOS["tour"].course.segments[:6])
     assert d.chair.sim.truth().distance_m > camber_end    # past the camber: every part run

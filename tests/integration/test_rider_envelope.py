@@ -140,11 +140,14 @@ def test_climbing_a_steep_ramp_with_a_heavy_uncommissioned_rider_does_not_trip()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("slope", [0.05, -0.05])
-def test_a_chair_parked_on_a_ramp_stays_parked(slope: float) -> None:
-    """Hands off for 10 min on 0.05 rad, the assist ACTIVE: the hill-hold (the nodes' own
-    speed loop, hfmcd.control.parking) keeps it within 5 mm and 0.5° once it is held (the
-    first 5 s: arming, and the hold taking the slope's pull, 0.1 m of wheel travel at most)."""
+@pytest.mark.parametrize("slope", [0.0, 0.05, -0.05])
+def test_the_chair_stays_where_it_was_parked(slope: float) -> None:
+    """Hands off for 10 min on level ground and on 0.05 rad, the assist ACTIVE. Before the
+    hill-hold the assist's noise torques dithered the counts, the gyro-bias calibration
+    stopped, and the attenuation and lateral feedback crept the chair 6.8 cm and 14.8° in
+    10 min on the level. Now the hold (the nodes' own speed loop, hfmcd.control.parking)
+    keeps it within 5 mm and 0.5° (a count is 0.46 mm of travel) once it is held (the first
+    5 s: arming, and the hold taking the slope's pull, 0.1 m of wheel travel at most)."""
     import math
 
     from hfmcd.sim.rider import HandsOff

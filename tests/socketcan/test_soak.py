@@ -330,7 +330,8 @@ def test_fault_soak_on_vcan(tmp_path):
             # a node stale: never assisting (conventional mode: every node's stale row is a stop)
             assert s not in ("ACTIVE", "DEGRADED"), (k, s, valid)
         if s in ("STANDBY", "FAULT", "ESTOP"):
-            assert tau == 0.0 and cmd["motor_mode"] in ("DISABLED", "CLEAR_FAULT"), (k, s, cmd)
+            # no torque: the motors damp (DISABLED only for a failed motor path or mode OFF)
+            assert tau == 0.0 and cmd["motor_mode"] in ("DAMPING", "DISABLED", "CLEAR_FAULT"), (k, s, cmd)
         if s == "SAFE_STOP":
             # the assist ramps out at 1/safe_stop_ramp_s per second from the stop's first
             # period: |τ| <= scale·|request| (request: the controllers' sum before scale and

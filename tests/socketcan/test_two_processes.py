@@ -131,7 +131,7 @@ def test_daemon_and_simulated_chair_as_two_processes_on_vcan(tmp_path):
     assert RUN_S * RATE_HZ <= syncs <= (RUN_S + 5.0) * RATE_HZ + 1
 
     # -- no motor watchdog latched while the daemon ran, at start-up or later -------------
-    # (after its DISABLED commands the daemon sends nothing more: then the watchdogs latch,
+    # (after its last commands the daemon sends nothing more: then the watchdogs latch,
     # as they should, so only the health frames before the last command count)
     codec = Codec.load()
     last_command = max(t for t, i, _ in frames if i in command_ids)
@@ -149,5 +149,6 @@ def test_daemon_and_simulated_chair_as_two_processes_on_vcan(tmp_path):
     commands = [codec.decode_unchecked(i, d, check_crc=True) for _, i, d in frames if i in command_ids]
     assert all(isinstance(c, TorqueCommand) for c in commands)
     assert any(c.mode == MotorMode.TORQUE and c.torque_nm > 1.0 for c in commands), summary
-    assert [c.mode for c in commands[-2:]] == [MotorMode.DISABLED] * 2
+    # the last commands: DAMPING, the nodes hold the chair (docs/safety.md, "Reactions")
+    assert [c.mode for c in commands[-2:]] == [MotorMode.DAMPING] * 2
     assert {int(c.side) for c in commands[-2:]} == {0, 1}
