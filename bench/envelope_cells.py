@@ -21,9 +21,9 @@ from hfmcd.core import CoreConfig  # noqa: E402
 from hfmcd.params.mapping import core_config, default_params  # noqa: E402
 from hfmcd.sim.closedloop import run_closed_loop  # noqa: E402
 from hfmcd.sim.plant import PlantParameters  # noqa: E402
-from hfmcd.sim.rider import HandsOff, OneHandStrokes, Overlay, PushStrokes, WheelieAction  # noqa: E402
+from hfmcd.sim.rider import OneHandStrokes, Overlay, PushStrokes, WheelieAction  # noqa: E402
 from hfmcd.sim.scenarios import ARM_S, Course, Scenario, Segment  # noqa: E402
-from hfmcd.types import AssistMode, MotorMode, NodeId, SafetyState, TickInput  # noqa: E402
+from hfmcd.types import AssistMode, MotorMode, SafetyState, TickInput  # noqa: E402
 
 TRIP_STATES = (SafetyState.SAFE_STOP, SafetyState.FAULT, SafetyState.ESTOP)
 FREEWHEEL_SLOPE_RAD = 0.02
@@ -250,10 +250,3 @@ def verdict(r: CellResult) -> list[str]:
     if c.fault == "tip_hard" and not any("tip-over" in why for _, _, why in r.trips):
         bad.append("a real tip-back was not stopped (no tip-over trip)")
     return bad
-
-
-def replace(cell: Cell, **kw) -> Cell:
-    return dataclasses.replace(cell, **kw)
-
-
-__all__ = ["Cell", "CellResult", "run_cell", "verdict", "NodeId"]
